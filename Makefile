@@ -1,0 +1,28 @@
+# Two entry points: `make demo` (synthetic data -> train -> evaluate) and `make test`.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+DATA := data/synthetic
+
+.PHONY: demo test test-slow data clean-demo
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+$(DATA)/.complete: $(STAMP)
+	$(BIN)/python -m datamodules.synthetic --out $(DATA)
+
+data: $(DATA)/.complete
+
+demo: $(DATA)/.complete
+	$(BIN)/python scripts/demo.py --data $(DATA)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -m slow

@@ -1,0 +1,40 @@
+"""Pixel intrinsics helpers (pinhole, 3×3, pixel centres at integer coordinates)."""
+
+import torch
+
+
+def invert_intrinsics(K: torch.Tensor) -> torch.Tensor:
+    """Closed-form inverse of (…, 3, 3) pinhole intrinsics ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``."""
+    fx, fy = K[..., 0, 0], K[..., 1, 1]
+    skew, cx, cy = K[..., 0, 1], K[..., 0, 2], K[..., 1, 2]
+    inv = torch.zeros_like(K)
+    inv[..., 0, 0] = 1.0 / fx
+    inv[..., 0, 1] = -skew / (fx * fy)
+    inv[..., 0, 2] = (skew * cy - cx * fy) / (fx * fy)
+    inv[..., 1, 1] = 1.0 / fy
+    inv[..., 1, 2] = -cy / fy
+    inv[..., 2, 2] = 1.0
+    return inv
+
+
+def scale_intrinsics(K: torch.Tensor, scale: float) -> torch.Tensor:
+    """Intrinsics of an image resized by ``scale`` in both axes (decoder pyramid level ``K / 2^s``)."""
+    out = K.clone()
+    out[..., :2, :] = out[..., :2, :] * scale
+    return out
+
+
+def pixel_grid(height: int, width: int, device=None, dtype=None) -> torch.Tensor:
+    """Homogeneous pixel coordinates, (3, H·W), row-major, x = column index, y = row index."""
+    ys, xs = torch.meshgrid(
+        torch.arange(height, device=device, dtype=dtype),
+        torch.arange(width, device=device, dtype=dtype),
+        indexing="ij",
+    )
+    return torch.stack([xs.reshape(-1), ys.reshape(-1), torch.ones_like(xs).reshape(-1)], dim=0)
+
+
+def pixels_to_grid_sample(xy: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """Map pixel coordinates (…, 2) to ``grid_sample(align_corners=False)`` coordinates in [−1, 1]."""
+    size = torch.tensor([width, height], device=xy.device, dtype=xy.dtype)
+    return (2.0 * xy + 1.0) / size - 1.0

@@ -1,0 +1,101 @@
+"""Volume rendering of planes against peers.md TV4, and warping against a slow reference."""
+
+import torch
+import torch.nn.functional as F
+
+from mononerf.geometry.intrinsics import invert_intrinsics
+from mononerf.rendering.mpi import MPI, composite, render_source, render_target
+
+K = torch.tensor([[192.0, 0, 192], [0, 192, 128], [0, 0, 1]], dtype=torch.float64)
+
+
+def _tv4_mpi(height=256, width=384) -> MPI:
+    depths = torch.tensor([1.0, 2.0, 4.0, 8.0], dtype=torch.float64)
+    sigma = torch.tensor([0.1, 0.5, 2.0, 1.0], dtype=torch.float64)
+    colour = torch.tensor([0.2, 0.4, 0.6, 0.8], dtype=torch.float64)
+    rgb = colour[None, :, None, None, None].expand(1, 4, 3, height, width).contiguous()
+    sig = sigma[None, :, None, None, None].expand(1, 4, 1, height, width).contiguous()
+    return MPI(rgb=rgb, sigma=sig, disparity=(1.0 / depths)[None])
+
+
+def test_tv4_principal_point_and_corner():
+    out = render_source(_tv4_mpi(), K[None])
+    assert torch.allclose(out["rgb"][0, :, 128, 192], torch.full((3,), 0.447565, dtype=torch.float64), atol=1e-5)
+    assert torch.allclose(out["depth"][0, 0, 128, 192], torch.tensor(2.571004, dtype=torch.float64), atol=1e-5)
+    w = out["weights"][0, :, 0, 128, 192]
+    assert torch.allclose(w, torch.tensor([0.095163, 0.571967, 0.332761, 0.000112], dtype=torch.float64), atol=2e-6)
+    assert torch.allclose(out["rgb"][0, 0, 0, 0], torch.tensor(0.406873, dtype=torch.float64), atol=1e-5)
+    assert torch.allclose(out["depth"][0, 0, 0, 0], torch.tensor(2.213443, dtype=torch.float64), atol=1e-5)
+
+
+def test_render_target_at_identity_equals_render_source():
+    mpi = _tv4_mpi(32, 48)
+    Ks = K.clone()
+    Ks[:2] /= 8
+    T = torch.eye(4, dtype=torch.float64)[None]
+    a, b = render_source(mpi, Ks[None]), render_target(mpi, Ks[None], Ks[None], T)
+    for key in ("rgb", "depth", "opacity"):
+        assert torch.allclose(a[key], b[key], atol=1e-9)
+    assert b["mask"].min() == 1
+
+
+def _reference_render_target(mpi: MPI, K_src, K_tgt, T_s2t) -> torch.Tensor:
+    """Slow reference: per plane, per pixel explicit ray–plane intersection and projection."""
+    B, D = mpi.disparity.shape
+    H, W = mpi.size
+    ys, xs = torch.meshgrid(torch.arange(H, dtype=K_src.dtype), torch.arange(W, dtype=K_src.dtype), indexing="ij")
+    rays_t = (invert_intrinsics(K_tgt[0]) @ torch.stack([xs, ys, torch.ones_like(xs)]).view(3, -1))  # (3,HW)
+    T_t2s = torch.linalg.inv(T_s2t[0])
+    rgb_out, sig_out, z_out = [], [], []
+    for i in range(D):
+        depth = 1.0 / mpi.disparity[0, i]
+        o = T_t2s[:3, 3:]  # target camera centre in source frame
+        dirs = T_t2s[:3, :3] @ rays_t
+        lam = (depth - o[2]) / dirs[2]
+        X_s = o + lam * dirs
+        p = K_src[0] @ X_s
+        uv = p[:2] / p[2]
+        grid = torch.stack([(2 * uv[0] + 1) / W - 1, (2 * uv[1] + 1) / H - 1], -1).view(1, H, W, 2)
+        plane = torch.cat([mpi.rgb[:, i], mpi.sigma[:, i]], 1)
+        s = F.grid_sample(plane, grid, padding_mode="border", align_corners=False)
+        rgb_out.append(s[:, :3])
+        sig_out.append(s[:, 3:] * (lam > 0).view(1, 1, H, W))
+        z_out.append(lam.clamp_min(1e-6).view(1, 1, H, W))
+    ray_norm = rays_t.norm(dim=0).view(1, 1, 1, H, W)
+    return composite(torch.stack(rgb_out, 1), torch.stack(sig_out, 1), torch.stack(z_out, 1), ray_norm)
+
+
+def test_render_target_matches_reference():
+    torch.manual_seed(0)
+    H, W, D = 24, 32, 6
+    mpi = MPI(
+        rgb=torch.rand(1, D, 3, H, W, dtype=torch.float64),
+        sigma=torch.rand(1, D, 1, H, W, dtype=torch.float64) * 3,
+        disparity=torch.linspace(2.0, 0.1, D, dtype=torch.float64)[None],
+    )
+    Kp = torch.tensor([[30.0, 0, 16], [0, 30, 12], [0, 0, 1]], dtype=torch.float64)[None]
+    T = torch.eye(4, dtype=torch.float64)
+    a = 0.05
+    T[:3, :3] = torch.tensor([[1, 0, a], [0, 1, 0], [-a, 0, 1]], dtype=torch.float64)
+    T[:3, :3], _ = torch.linalg.qr(T[:3, :3])
+    T[:3, :3] *= torch.sign(torch.diagonal(T[:3, :3]))[None]
+    T[:3, 3] = torch.tensor([0.1, -0.03, 0.15])
+    ours = render_target(mpi, Kp, Kp, T[None])
+    ref = _reference_render_target(mpi, Kp, Kp, T[None])
+    for key in ("rgb", "depth", "opacity"):
+        assert torch.allclose(ours[key], ref[key], atol=1e-8), key
+
+
+def test_planes_behind_target_camera_contribute_nothing():
+    H, W, D = 8, 8, 2
+    mpi = MPI(
+        rgb=torch.ones(1, D, 3, H, W, dtype=torch.float64),
+        sigma=torch.full((1, D, 1, H, W), 5.0, dtype=torch.float64),
+        disparity=torch.tensor([[2.0, 1.0]], dtype=torch.float64),
+    )
+    Kp = torch.tensor([[8.0, 0, 4], [0, 8, 4], [0, 0, 1]], dtype=torch.float64)[None]
+    T = torch.eye(4, dtype=torch.float64)[None].clone()
+    T[0, 2, 3] = -5.0  # target camera 5 units in front of the source: both planes lie behind it
+    out = render_target(mpi, Kp, Kp, T)
+    assert out["opacity"].abs().max() == 0
+    assert out["mask"].max() == 0
