@@ -1,0 +1,20 @@
+# MonoNeRF autoencoder (mononerf/models/mononerf.py). CPU-sized defaults; experiment/paper_*.yaml
+# set the paper's 64 planes.
+num_planes: 16            # D, planes uniform in disparity over [1/max_depth, 1/min_depth]
+min_depth: 0.2
+max_depth: 20.0
+num_scales: 4             # decoder scales rendered and supervised in training
+min_valid_planes: 2       # a target pixel counts in the loss when >= this many planes project inside the source
+calibration: true         # auto scale calibration losses (consist + reproj); false = the ablation
+depth_encoder:
+  width: 1.0              # MnasNet width multiplier: 0.5, 0.75, 1.0, 1.3
+  pretrained: false       # ImageNet weights (needs network access on first use)
+  decoder_channels: [16, 32, 64, 128, 256]
+pose_encoder:
+  depth: 18               # ResNet depth: 18, 34, 50
+  pretrained: false
+  output_scale: 0.01      # small-motion initialisation of the pose head
+mpi_decoder:
+  channels: [16, 32, 64, 128, 256]
+  pe_freqs: 10            # PE(d) = [d, sin(2^k d), cos(2^k d)], k < pe_freqs -> 21 dims
+  sigma_bias: 0.0

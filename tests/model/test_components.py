@@ -1,0 +1,98 @@
+"""Model components against peers.md test vectors TV2, TV6, TV7, TV10, TV13, TV14, TV15."""
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from mononerf.geometry.planes import plane_disparities
+from mononerf.geometry.poses import invert_rigid, pose_from_axis_angle, relative_pose
+from mononerf.losses.calibration import inverse_depth_consistency, min_reprojection
+from mononerf.losses.smoothness import edge_aware_smoothness
+from mononerf.models.depth_encoder import disparity_to_depth
+from mononerf.models.layers import positional_encoding
+from mononerf.models.mpi_decoder import PlaneConditionedConv
+
+
+def test_tv2_axis_angle_pose_and_closed_form_inverse():
+    T = pose_from_axis_angle(torch.tensor([[0.1, -0.2, 0.3]], dtype=torch.float64), torch.tensor([[0.5, -0.1, 0.2]], dtype=torch.float64))
+    expected = torch.tensor(
+        [[0.935755, -0.302933, -0.180540, 0.5], [0.283165, 0.950581, -0.127335, -0.1], [0.210192, 0.068031, 0.975290, 0.2], [0, 0, 0, 1]],
+        dtype=torch.float64,
+    )
+    assert torch.allclose(T[0], expected, atol=1e-6)
+    inverse = torch.tensor(
+        [[0.935755, 0.283165, 0.210192, -0.481599], [-0.302933, 0.950581, 0.068031, 0.232918], [-0.180540, -0.127335, 0.975290, -0.117521], [0, 0, 0, 1]],
+        dtype=torch.float64,
+    )
+    assert torch.allclose(invert_rigid(T)[0], inverse, atol=1e-6)
+
+
+def test_relative_pose_maps_source_points_to_target_points():
+    c2w_s = pose_from_axis_angle(torch.tensor([[0.05, 0.2, -0.1]]), torch.tensor([[1.0, 2.0, 0.5]]))
+    c2w_t = pose_from_axis_angle(torch.tensor([[-0.1, 0.1, 0.0]]), torch.tensor([[1.2, 1.9, 0.7]]))
+    X_s = torch.tensor([0.3, -0.2, 2.0, 1.0])
+    world = c2w_s[0] @ X_s
+    X_t = invert_rigid(c2w_t)[0] @ world
+    assert torch.allclose(relative_pose(c2w_s, c2w_t)[0] @ X_s, X_t, atol=1e-5)
+
+
+def test_tv6_plane_disparities():
+    centres = plane_disparities(1, 32, near=0.2, far=20.0, stratified=False)[0]
+    assert torch.allclose(centres[:3], torch.tensor([4.922656, 4.767969, 4.613281]), atol=1e-5)
+    assert torch.allclose(centres[-1], torch.tensor(0.127344), atol=1e-5)
+    torch.manual_seed(0)
+    random = plane_disparities(4, 32, near=0.2, far=20.0, stratified=True)
+    edges = torch.linspace(5.0, 0.05, 33)
+    assert (random <= edges[:-1] + 1e-6).all() and (random >= edges[1:] - 1e-6).all()
+    assert (random[:, 1:] < random[:, :-1]).all()  # near -> far
+
+
+def test_tv7_positional_encoding():
+    pe = positional_encoding(torch.tensor([0.5], dtype=torch.float64))[0]
+    assert pe.shape == (21,)
+    assert torch.allclose(pe[:7], torch.tensor([0.5, 0.479426, 0.877583, 0.841471, 0.540302, 0.909297, -0.416147], dtype=torch.float64), atol=1e-6)
+    assert torch.allclose(pe[-2:], torch.tensor([-0.999208, -0.039791], dtype=torch.float64), atol=1e-6)
+
+
+def test_tv10_edge_aware_smoothness():
+    disp = torch.tensor([[1.0, 2, 3], [2, 4, 6], [3, 6, 9]]).view(1, 1, 3, 3)
+    image = torch.zeros(1, 3, 3, 3)
+    image[..., 2] = 1.0
+    assert torch.allclose(edge_aware_smoothness(disp, image), torch.tensor(0.841970), atol=1e-5)
+
+
+def test_tv13_disparity_to_depth():
+    disp, depth = disparity_to_depth(torch.tensor(0.5), 0.1, 100.0)
+    assert torch.allclose(disp, torch.tensor(5.005)) and torch.allclose(depth, torch.tensor(0.199800), atol=1e-6)
+    disp, depth = disparity_to_depth(torch.tensor(0.5), 0.2, 20.0)
+    assert torch.allclose(disp, torch.tensor(2.525)) and torch.allclose(depth, torch.tensor(0.396040), atol=1e-6)
+
+
+def test_tv14_inverse_depth_consistency():
+    value = inverse_depth_consistency(torch.tensor([1.0, 2.0, 4.0]), torch.tensor([1.1, 1.9, 4.4]))
+    assert torch.allclose(value, torch.tensor(0.046651), atol=1e-6)
+
+
+def test_tv15_automask_minimum():
+    # rows: 2 pixels, columns: 2 targets -> (B=1, M=2, H=1, W=2)
+    reproj = torch.tensor([[0.30, 0.20], [0.10, 0.50]]).t().reshape(1, 2, 1, 2)
+    identity = torch.tensor([[0.25, 0.40], [0.05, 0.60]]).t().reshape(1, 2, 1, 2)
+    best, selection = min_reprojection(reproj, identity)
+    assert torch.allclose(best.flatten(), torch.tensor([0.20, 0.05]), atol=1e-4)
+    assert selection.flatten().tolist() == [1.0, 0.0]
+    assert torch.allclose(best.mean(), torch.tensor(0.125), atol=1e-4)
+
+
+def test_plane_conditioned_conv_equals_concatenated_conv():
+    torch.manual_seed(0)
+    B, D, Cp, Cs, Cpe, h, w = 2, 3, 4, 5, 21, 6, 7
+    layer = PlaneConditionedConv(Cp, Cs, Cpe, 8).double()
+    x = torch.randn(B * D, Cp, h, w, dtype=torch.float64)
+    shared = torch.randn(B, Cs, h, w, dtype=torch.float64)
+    pe = torch.randn(B, D, Cpe, dtype=torch.float64)
+    naive_in = torch.cat(
+        [x, shared.repeat_interleave(D, 0), pe.reshape(B * D, Cpe, 1, 1).expand(-1, -1, h, w)], dim=1
+    )
+    naive = F.elu(layer.conv(naive_in))  # nn.Conv2d with padding_mode="reflect"
+    assert isinstance(layer.conv, nn.Conv2d) and layer.conv.padding_mode == "reflect"
+    assert torch.allclose(layer(x, shared, pe), naive, atol=1e-10)

@@ -1,0 +1,79 @@
+"""Train MonoNeRF: `python train.py [group=option ...] [key=value ...]`.
+
+See README.md ("Training") for the config groups, resuming and sweeps.
+"""
+
+import logging
+from pathlib import Path
+
+import hydra
+import lightning.pytorch as pl
+from hydra.core.hydra_config import HydraConfig
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from mononerf.config import build_module, validate
+
+log = logging.getLogger("mononerf.train")
+
+
+def resolve_checkpoint(cfg: DictConfig) -> str | None:
+    """Turn ``ckpt_path`` into a file path.
+
+    ``last`` means ``<run folder>/checkpoints/last.ckpt``; when that folder has none and the run
+    name is the default timestamp, the most recent run of the same task that has one is resumed
+    (its folder becomes this run's output folder, so checkpoints and metrics continue there).
+    """
+    ckpt = cfg.get("ckpt_path")
+    if ckpt in (None, ""):
+        return None
+    if ckpt != "last":
+        if not Path(ckpt).is_file():
+            raise FileNotFoundError(f"ckpt_path: no such checkpoint file: {ckpt}")
+        return str(ckpt)
+    own = Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt"
+    if own.is_file():
+        return str(own)
+    runs = sorted(
+        Path(cfg.paths.log_dir, cfg.task_name).glob("*/checkpoints/last.ckpt"), key=lambda p: p.stat().st_mtime
+    )
+    if HydraConfig.get().mode.name == "RUN" and runs:
+        run_dir = runs[-1].parent.parent
+        log.info("resuming the most recent run %s", run_dir)
+        with open_dict(cfg):
+            cfg.paths.output_dir = str(run_dir)
+        return str(runs[-1])
+    log.info("ckpt_path=last: no checkpoint yet in %s, starting fresh", own.parent)
+    return None
+
+
+def train(cfg: DictConfig) -> dict:
+    """Fit the model described by ``cfg``; returns the final logged metrics."""
+    validate(cfg)
+    pl.seed_everything(cfg.seed, workers=True)
+    ckpt_path = resolve_checkpoint(cfg)
+    datamodule = instantiate(cfg.data)
+    module = build_module(cfg)
+    callbacks = [instantiate(c) for c in cfg.get("callbacks", {}).values()]
+    loggers = [instantiate(c) for c in cfg.get("logger", {}).values()] if cfg.get("logger") else False
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers)
+    log.info("run folder: %s", cfg.paths.output_dir)
+    trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    if cfg.get("eval_tasks"):
+        from mononerf.evaluation.runner import evaluate_after_training
+
+        last = Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt"
+        metrics.update(evaluate_after_training(cfg, str(last)))
+    return metrics
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    OmegaConf.set_struct(cfg, True)
+    metrics = train(cfg)
+    return metrics.get("val/loss")
+
+
+if __name__ == "__main__":
+    main()
