@@ -1,0 +1,212 @@
+"""VideoDataModule: splits, samplers per task, batch layout, errors, Hydra configs."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+
+from datamodules.datamodule import VideoDataModule
+from datamodules.errors import DataWarning, FrameReadError
+
+CONF = Path(__file__).resolve().parents[2] / "conf"
+
+
+def make(root, **overrides) -> VideoDataModule:
+    options = dict(
+        kind="re10k", root=str(root), image_size=(16, 24), batch_size=2, eval_batch_size=2, num_workers=0
+    )
+    return VideoDataModule(**(options | overrides))
+
+
+def test_fit_batches_shapes_dtypes_and_held_out_val(tiny_re10k):
+    dm = make(tiny_re10k)
+    dm.setup("fit")
+    train, val = dm.datasets["train"], dm.datasets["val"]
+    train_names = {s.name for s in train.sequences}
+    assert len(train_names) == 3 and len(val.sequences) == 1 and not train_names & {val.sequences[0].name}
+    assert len(train) == 3 * 2  # 12 frames, clips (0, 5, 10) and (1, 6, 11)
+    batch = next(iter(dm.train_dataloader()))
+    assert batch["images"].shape == (2, 3, 3, 16, 24) and batch["images"].dtype == torch.float32
+    assert 0.0 <= batch["images"].min() and batch["images"].max() <= 1.0
+    assert batch["K"].shape == (2, 3, 3, 3) and batch["K"].dtype == torch.float32
+    assert batch["c2w"].shape == (2, 3, 4, 4) and batch["c2w"].dtype == torch.float32
+    assert batch["depth"].shape == (2, 3, 1, 16, 24) and torch.allclose(batch["depth"], torch.tensor(2.5))
+    assert batch["timestamps"].dtype == torch.float64 and batch["timestamps"].shape == (2, 3)
+    np.testing.assert_allclose(np.diff(batch["timestamps"].numpy(), axis=1), 5 / 30, atol=1e-6)
+    assert batch["source_index"].tolist() == [1, 1] and len(batch["sequence"]) == 2
+    assert len(batch["frame_ids"]) == 2 and len(batch["frame_ids"][0]) == 3
+    # K at 16x24 from normalised (0.9, 1.2, 0.5, 0.5); the camera moves +0.1 m along x a frame
+    torch.testing.assert_close(batch["K"][0, 0], torch.tensor([[21.6, 0, 12.0], [0, 19.2, 8.0], [0, 0, 1]]))
+    step = batch["c2w"][:, 1, 0, 3] - batch["c2w"][:, 0, 0, 3]
+    torch.testing.assert_close(step, torch.full((2,), 0.5))
+    assert "held out as val" in dm.summary() and "train (train; train samples): 3 sequences" in dm.summary()
+
+
+def clip_keys(batches) -> list[tuple[str, str]]:
+    """(sequence, first frame id) of every sample of the batches, in loader order."""
+    return [(seq, ids[0]) for b in batches for seq, ids in zip(b["sequence"], b["frame_ids"], strict=True)]
+
+
+def test_training_order_is_shuffled_and_seeded(tiny_re10k):
+    dm = make(tiny_re10k, batch_size=6)
+    shuffled = clip_keys([next(iter(dm.train_dataloader()))])
+    assert shuffled == clip_keys([next(iter(make(tiny_re10k, batch_size=6).train_dataloader()))])
+    assert shuffled != sorted(shuffled)
+    val = dm.val_dataloader()
+    in_order = [(sample["sequence"], sample["frame_ids"][0]) for sample in val.dataset]
+    assert clip_keys(val) == clip_keys(val) == in_order
+
+
+def test_ratio_keeps_seeded_training_sequences(tiny_re10k):
+    dm = make(tiny_re10k, ratio=0.34)
+    dm.setup("fit")
+    kept = [s.name for s in dm.datasets["train"].sequences]
+    assert len(kept) == 1 and kept[0] != dm.datasets["val"].sequences[0].name
+    again = make(tiny_re10k, ratio=0.34)
+    again.setup("fit")
+    assert [s.name for s in again.datasets["train"].sequences] == kept
+    assert "ratio 0.34: 1 of 3 sequences kept" in dm.summary()
+
+
+@pytest.mark.parametrize(
+    "task, count, frames",
+    [("depth", 31, 1), ("pose", 1, 30), ("nvs", 26, 2), ("train", 21, 3)],
+)
+def test_test_loader_sampler_per_task(tiny_re10k, task, count, frames):
+    dm = make(tiny_re10k, task=task)
+    loader = dm.test_dataloader()
+    assert len(dm.datasets["test"]) == count
+    batch = next(iter(loader))
+    assert batch["images"].shape[1] == frames
+    assert (
+        batch["source_index"].tolist() == [frames // 2 if task == "train" else 0] * batch["images"].shape[0]
+    )
+    if task == "nvs":
+        ids = [int(i) for i in batch["frame_ids"][0]]
+        assert ids[1] - ids[0] == round(5e6 / 30)
+
+
+def test_nvs_pair_list_skips_unknown_pairs_with_one_warning(shared_data, tmp_path):
+    pairs = tmp_path / "pairs.jsonl"
+    entries = [("hololens000", 300000, 800000), ("hololens000", 300000, 99), ("unknown", 1, 2)]
+    pairs.write_text(
+        "".join(
+            json.dumps(
+                {"sequence_id": s, "src_img_obj": {"frame_ts": a}, "tgt_img_obj_5_frames": {"frame_ts": b}}
+            )
+            + "\n"
+            for s, a, b in entries
+        )
+    )
+    dm = make(shared_data / "hololens_re10k", task="nvs", nvs_pair_list=str(pairs))
+    with pytest.warns(DataWarning, match="2 of 3 pairs") as caught:
+        dm.setup("test")
+    assert len(caught) == 1
+    assert dm.datasets["test"][0]["frame_ids"] == ["300000", "800000"]
+
+
+def test_hololens_depth_task_with_crop(shared_data):
+    dm = make(
+        shared_data / "hololens_re10k", task="depth", image_size=(64, 64), resize="crop", depth_stride=10
+    )
+    batch = next(iter(dm.test_dataloader()))
+    assert len(dm.datasets["test"]) == 3 and batch["depth"].shape == (2, 1, 1, 64, 64)
+    s = 64 / 360
+    K = torch.tensor(
+        [
+            [0.917718069 * 540 * s, 0, (0.499079439 * 540 - 90) * s],
+            [0, 1.376338785 * 360 * s, 0.469983645 * 360 * s],
+            [0, 0, 1],
+        ]
+    )
+    torch.testing.assert_close(batch["K"][0, 0], K)
+    assert (batch["depth"] > 0).float().mean() > 0.5
+
+
+def test_missing_frame_reported_in_summary(hololens_missing_frame):
+    dm = make(hololens_missing_frame, task="pose", pose_clip_length=10)
+    with pytest.warns(DataWarning):
+        dm.setup("test")
+    assert len(dm.datasets["test"]) == 2
+    assert "29 frames, 2 samples; skipped frames: 1 listed but missing on disk" in dm.summary()
+
+
+def test_scannet_split_file_pose_clips_native_depth(shared_data, tmp_path):
+    (tmp_path / "test.txt").write_text("7scenes_redkitchen_scannet\n")
+    dm = make(
+        shared_data,
+        kind="scannet",
+        split_files={"test": str(tmp_path / "test.txt")},
+        task="pose",
+        depth_size="native",
+        eval_batch_size=1,
+        image_size=(48, 64),
+    )
+    dm.setup("test")
+    assert len(dm.datasets["test"]) == 3  # 100 frames -> 3 windows of 30
+    sample = dm.datasets["test"][1]
+    assert sample["frame_ids"][0] == "60" and sample["images"].shape == (30, 3, 48, 64)
+    assert sample["depth"].shape == (30, 1, 480, 640)
+
+
+def test_nyu_png_folder_is_test_only(shared_data):
+    dm = make(
+        shared_data / "nyu_samples" / "metric3d_nyu_demo", kind="nyu", task="depth", depth_size="native"
+    )
+    batch = next(iter(dm.test_dataloader()))
+    assert batch["depth"].shape == (2, 1, 1, 480, 640)
+    torch.testing.assert_close(batch["c2w"], torch.eye(4).expand(2, 1, 4, 4))
+    with pytest.raises(ValueError, match="evaluation-only"):
+        dm.setup("fit")
+
+
+def test_corrupt_frame_error_names_file_from_worker(tiny_re10k):
+    frames = sorted((tiny_re10k / "frames" / "test" / "test_0").iterdir())
+    frames[3].write_bytes(b"not an image")
+    dm = make(tiny_re10k, task="depth", num_workers=1, eval_batch_size=4)
+    with pytest.raises(FrameReadError, match=frames[3].name):
+        for _ in dm.test_dataloader():
+            pass
+
+
+def test_no_samples_is_an_error(tiny_re10k):
+    with pytest.raises(ValueError, match="no train samples"):
+        make(tiny_re10k, interval=6).setup("fit")
+
+
+@pytest.mark.parametrize("name", ["re10k", "scannet", "nyu", "synthetic"])
+def test_hydra_configs_instantiate(name, tmp_path):
+    overrides = [f"+data={name}", f"+paths.root_dir={tmp_path}", f"+paths.data_dir={tmp_path}/data"]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(overrides=overrides).data
+    dm = instantiate(cfg)
+    assert isinstance(dm, VideoDataModule) and dm.kind == cfg.kind
+    expected = {"re10k": (256, 256), "scannet": (256, 256), "nyu": (256, 256), "synthetic": (128, 128)}[name]
+    assert dm.image_size == expected
+    if name == "synthetic":
+        assert dm.root == tmp_path / "data" / "synthetic"
+
+
+def test_synthetic_generator_output_reads_in_both_layouts(tmp_path):
+    from datamodules.synthetic import generate
+
+    generate(tmp_path, layout="both", num_train=1, num_val=1, num_test=1, frames=12, size=32, workers=1)
+    re10k = make(tmp_path, task="depth", image_size=(32, 32))
+    scannet = make(
+        tmp_path / "scannet",
+        kind="scannet",
+        task="depth",
+        image_size=(32, 32),
+        split_files={"test": str(tmp_path / "scannet" / "test.txt")},
+    )
+    a, b = re10k.test_dataloader().dataset, scannet.test_dataloader().dataset
+    first, second = a[4], b[4]
+    torch.testing.assert_close(first["K"], second["K"])
+    torch.testing.assert_close(first["c2w"], second["c2w"], atol=1e-6, rtol=0)
+    torch.testing.assert_close(first["depth"], second["depth"])
+    re10k.setup("fit")
+    assert {s.name for s in re10k.datasets["val"].sequences} == {"val_000"}

@@ -1,0 +1,103 @@
+"""ScanNet SensReader layout, read from a real 7-Scenes capture exported in that layout."""
+
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from datamodules.clips import Clip
+from datamodules.dataset import ClipDataset
+from datamodules.errors import DatasetFormatError, DataWarning
+from datamodules.scannet import find_scenes, load_scene
+from datamodules.sequence import SplitReport
+
+SCENE = "7scenes_redkitchen_scannet"
+
+
+def test_find_scenes_ignores_other_folders(shared_data):
+    assert find_scenes(shared_data) == [SCENE]
+
+
+def test_scene_frames_poses_intrinsics_depth(shared_data):
+    scene = shared_data / SCENE
+    sequence = load_scene(scene, SplitReport("test"))
+    assert len(sequence) == 100
+    assert sequence.frame_ids[:4] == ["0", "2", "4", "6"] and sequence.frame_ids[-1] == "198"  # numeric order
+    np.testing.assert_allclose(sequence.timestamps[:3], [0.0, 2 / 30, 4 / 30])
+    np.testing.assert_array_equal(sequence.c2w[5], np.loadtxt(scene / "pose" / "10.txt"))
+    # colour 640x480, fx = fy = 585, cx = 320, cy = 240 (intrinsic_color.txt)
+    np.testing.assert_allclose(sequence.intrinsics[0], [585 / 640, 585 / 480, 0.5, 0.5])
+
+    dataset = ClipDataset([sequence], [Clip(0, (5,), 0)], (256, 256), depth_size="native")
+    sample = dataset[0]
+    # squash 640x480 -> 256x256: sx = 0.4, sy = 256/480
+    np.testing.assert_allclose(sample["K"][0], [[234.0, 0, 128.0], [0, 312.0, 128.0], [0, 0, 1]], rtol=1e-6)
+    raw = cv2.imread(str(scene / "depth" / "10.png"), cv2.IMREAD_UNCHANGED)
+    assert sample["depth"].shape == (1, 1, 480, 640)
+    np.testing.assert_allclose(sample["depth"][0, 0].numpy(), raw / 1000.0, rtol=1e-6)
+    assert sample["frame_ids"] == ["10"] and sample["sequence"] == SCENE
+    torch.testing.assert_close(
+        sample["c2w"][0], torch.from_numpy(np.loadtxt(scene / "pose" / "10.txt")).float()
+    )
+
+    working = ClipDataset([sequence], [Clip(0, (5,), 0)], (120, 160))[0]["depth"][0, 0].numpy()
+    np.testing.assert_allclose(working, raw[2::4, 2::4] / 1000.0, rtol=1e-6)  # nearest = pixel-centre samples
+
+
+@pytest.fixture
+def scene_copy(shared_data, tmp_path):
+    """The real scene with linked images and a private copy of pose/ and intrinsic/."""
+    source, scene = shared_data / SCENE, tmp_path / "scene0000_00"
+    scene.mkdir()
+    for folder in ("color", "depth"):
+        (scene / folder).symlink_to(source / folder)
+    for folder in ("pose", "intrinsic"):
+        shutil.copytree(source / folder, scene / folder)
+    return scene
+
+
+def test_non_finite_pose_dropped_with_warning(scene_copy):
+    text = (scene_copy / "pose" / "4.txt").read_text().splitlines()
+    text[0] = "nan nan nan nan"
+    (scene_copy / "pose" / "4.txt").write_text("\n".join(text))
+    (scene_copy / "pose" / "8.txt").write_text("-inf -inf -inf -inf\n" * 4)
+    report = SplitReport("test")
+    with pytest.warns(DataWarning, match="dropping 2 frames with a non-finite pose") as caught:
+        sequence = load_scene(scene_copy, report)
+    assert len(caught) == 1
+    assert len(sequence) == 98 and "4" not in sequence.frame_ids and "8" not in sequence.frame_ids
+    assert report.skipped_frames == {"with a non-finite pose": 2}
+
+
+def test_malformed_pose_names_file(scene_copy):
+    (scene_copy / "pose" / "6.txt").write_text("1 0 0\n0 1 0\n")
+    with pytest.raises(DatasetFormatError, match="6.txt"):
+        load_scene(scene_copy, SplitReport("test"))
+
+
+def test_colour_and_depth_resolutions_differ(tmp_path):
+    """Like real ScanNet (colour 1296x968, depth 640x480): K follows the colour resolution."""
+    scene = tmp_path / "scene"
+    for folder in ("color", "depth", "pose", "intrinsic"):
+        (scene / folder).mkdir(parents=True)
+    cv2.imwrite(str(scene / "color" / "0.jpg"), np.full((97, 130, 3), 128, np.uint8))
+    cv2.imwrite(str(scene / "depth" / "0.png"), np.full((48, 64), 1234, np.uint16))
+    np.savetxt(scene / "pose" / "0.txt", np.eye(4))
+    np.savetxt(
+        scene / "intrinsic" / "intrinsic_color.txt",
+        [[117.0, 0, 64.8, 0], [0, 117.0, 48.4, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
+    )
+    np.savetxt(
+        scene / "intrinsic" / "intrinsic_depth.txt",
+        [[57.8, 0, 31.9, 0], [0, 57.8, 24.0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
+    )
+    sequence = load_scene(scene, SplitReport("train"))
+    sample = ClipDataset([sequence], [Clip(0, (0,), 0)], (48, 64))[0]
+    sx, sy = 64 / 130, 48 / 97
+    np.testing.assert_allclose(
+        sample["K"][0], [[117 * sx, 0, 64.8 * sx], [0, 117 * sy, 48.4 * sy], [0, 0, 1]], rtol=1e-6
+    )
+    assert sample["images"].shape == (1, 3, 48, 64) and sample["depth"].shape == (1, 1, 48, 64)
+    np.testing.assert_allclose(sample["depth"].numpy(), 1.234, rtol=1e-6)

@@ -1,0 +1,59 @@
+"""Squash / crop resizing and the matching intrinsics."""
+
+import numpy as np
+import pytest
+import torch
+
+from datamodules.transforms import crop_box, fit_depth, fit_image, pixel_intrinsics
+
+
+def test_crop_box_landscape_and_portrait():
+    assert crop_box(360, 540, (256, 256), "crop") == (0, 90, 360, 360)
+    assert crop_box(30, 20, (16, 16), "crop") == (5, 0, 20, 20)
+    assert crop_box(360, 540, (256, 384), "crop") == (0, 0, 360, 540)
+    assert crop_box(360, 540, (256, 256), "squash") == (0, 0, 360, 540)
+    with pytest.raises(ValueError):
+        crop_box(360, 540, (256, 256), "pad")
+
+
+def test_crop_intrinsics_by_hand():
+    """HoloLens K (fx 495.5678, fy 495.4820, cx 269.5029, cy 169.1941 at 540x360), cropped to
+    360x360 at x offset 90 and resized by 256/360."""
+    normalised = [495.5677570 / 540, 495.4819626 / 360, 269.5028972 / 540, 169.1941121 / 360]
+    K = pixel_intrinsics(normalised, (360, 540), crop_box(360, 540, (256, 256), "crop"), (256, 256))
+    s = 256 / 360
+    np.testing.assert_allclose(
+        K, [[495.5677570 * s, 0, 179.5028972 * s], [0, 495.4819626 * s, 169.1941121 * s], [0, 0, 1]]
+    )
+
+
+@pytest.mark.parametrize("mode", ["squash", "crop"])
+def test_resized_marker_lands_where_K_projects(mode):
+    """A bright pixel on the ray of a 3D point appears where the working K projects that point."""
+    image = np.zeros((360, 540, 3), np.uint8)
+    normalised = np.array([0.9, 1.3, 0.5, 0.47])
+    K_native = pixel_intrinsics(normalised, (360, 540), (0, 0, 360, 540), (360, 540))
+    point = np.array([0.25, 0.1, 2.0])
+    u, v, _ = K_native @ point / point[2]
+    image[round(v) - 2 : round(v) + 3, round(u) - 2 : round(u) + 3] = 255
+    box = crop_box(360, 540, (128, 128), mode)
+    resized = fit_image(image, box, (128, 128))
+    assert resized.shape == (3, 128, 128) and resized.dtype == torch.float32 and resized.max() <= 1.0
+    weights = resized[0].numpy()
+    ys, xs = np.mgrid[:128, :128]
+    centre = np.array([(xs * weights).sum(), (ys * weights).sum()]) / weights.sum()
+    K = pixel_intrinsics(normalised, (360, 540), box, (128, 128))
+    expected = (K @ point / point[2])[:2]
+    np.testing.assert_allclose(centre, expected, atol=0.6)  # half-pixel resampling offsets only
+
+
+def test_depth_working_and_native():
+    depth = np.zeros((360, 540), np.float32)
+    depth[:, 270:] = 3.0
+    native = fit_depth(depth, (256, 256), "crop", "native")
+    assert native.shape == (1, 360, 360) and native.dtype == torch.float32
+    working = fit_depth(depth, (256, 256), "crop", "working")
+    assert working.shape == (1, 256, 256)
+    assert set(np.unique(working.numpy())) == {0.0, 3.0}  # nearest: no blended depths
+    with pytest.raises(ValueError):
+        fit_depth(depth, (256, 256), "crop", "half")
