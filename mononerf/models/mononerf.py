@@ -15,10 +15,11 @@ import torch.nn as nn
 
 from mononerf.geometry.intrinsics import scale_intrinsics
 from mononerf.geometry.planes import plane_disparities
+from mononerf.images import resize_like
 from mononerf.models.depth_encoder import DepthEncoder
 from mononerf.models.mpi_decoder import MPIDecoder
 from mononerf.models.pose_encoder import PoseEncoder
-from mononerf.rendering.mpi import MPI, render_source, render_target
+from mononerf.rendering.mpi import MPI, blend_source, render_source, render_target
 
 
 class MonoNeRF(nn.Module):
@@ -28,6 +29,9 @@ class MonoNeRF(nn.Module):
         num_planes: D, planes uniform in disparity over [1/max_depth, 1/min_depth].
         min_depth, max_depth: plane (and monocular depth) range in model units.
         num_scales: decoder scales rendered in training (evaluation uses scale 0).
+        source_blending: plane colour = ``A_i·I_s + (1 − A_i)·c_i`` with ``A_i`` the source-view
+            transmittance in front of plane i: visible content keeps the input image's colour and the
+            decoder paints only what the source does not see.
         depth_encoder, pose_encoder, mpi_decoder: keyword arguments of the sub-networks.
     """
 
@@ -41,10 +45,12 @@ class MonoNeRF(nn.Module):
         pose_encoder: dict | None = None,
         mpi_decoder: dict | None = None,
         min_valid_planes: int = 2,
+        source_blending: bool = True,
     ):
         super().__init__()
         self.num_planes, self.min_depth, self.max_depth = num_planes, min_depth, max_depth
         self.num_scales, self.min_valid_planes = num_scales, min_valid_planes
+        self.source_blending = source_blending
         self.depth_encoder = DepthEncoder(
             num_scales=num_scales, min_depth=min_depth, max_depth=max_depth, **(depth_encoder or {})
         )
@@ -60,6 +66,8 @@ class MonoNeRF(nn.Module):
         """Depth-encoder outputs and the MPI at every scale for source images (B,3,H,W)."""
         enc = self.depth_encoder(image)
         mpis = self.mpi_decoder(enc["features"], self.plane_disparities(image.shape[0], image.device))
+        if self.source_blending:
+            mpis = [blend_source(mpi, resize_like(image, mpi.size)) for mpi in mpis]
         return enc, mpis
 
     # -- public helpers ----------------------------------------------------------------------

@@ -57,6 +57,24 @@ def composite(rgb: torch.Tensor, sigma: torch.Tensor, z: torch.Tensor, ray_norm:
     return {"rgb": out_rgb, "depth": depth, "opacity": opacity, "weights": weights}
 
 
+def source_transmittance(mpi: MPI) -> torch.Tensor:
+    """Transmittance ``A_i = exp(−Σ_{j<i} σ_j δ_j)`` in front of each plane along the source optical axis.
+
+    δ is the depth gap between planes (the ray-length factor ‖K⁻¹x‖ ≤ 1.2 at the corners of a 70°
+    view is ignored: the result only weights a colour blend). Returns (B, D, 1, H, W).
+    """
+    depth = 1.0 / mpi.disparity
+    delta = torch.cat([depth[:, 1:] - depth[:, :-1], torch.full_like(depth[:, :1], LAST_DELTA)], dim=1)
+    optical = mpi.sigma * delta[:, :, None, None, None]
+    return torch.exp(-(torch.cumsum(optical, dim=1) - optical))
+
+
+def blend_source(mpi: MPI, image: torch.Tensor) -> MPI:
+    """Plane colours ``A_i·I + (1 − A_i)·c_i`` for the source image (B,3,H,W) at the MPI resolution."""
+    A = source_transmittance(mpi)
+    return MPI(rgb=A * image[:, None] + (1.0 - A) * mpi.rgb, sigma=mpi.sigma, disparity=mpi.disparity)
+
+
 def render_source(mpi: MPI, K: torch.Tensor) -> dict:
     """Render the MPI from its own (source) camera: no warping, planes at z = 1/d."""
     height, width = mpi.size
