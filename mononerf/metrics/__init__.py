@@ -4,6 +4,7 @@ from mononerf.metrics.depth import NYU_EIGEN_CROP, DepthMetrics, depth_errors, r
 from mononerf.metrics.nvs import LPIPS, NVSMetrics
 from mononerf.metrics.trajectory import (
     TrajectoryMetrics,
+    align_positions,
     ate,
     chain_relative_poses,
     positions_from_c2w,
@@ -19,6 +20,7 @@ __all__ = [
     "LPIPS",
     "NVSMetrics",
     "TrajectoryMetrics",
+    "align_positions",
     "ate",
     "chain_relative_poses",
     "positions_from_c2w",

@@ -151,6 +151,6 @@ class DepthMetrics(Metric):
             out["ratio_rel_std"] = ratios.std(unbiased=False) / out["ratio_median"]
         else:
             out["ratio_median"] = out["ratio_rel_std"] = torch.full_like(self.count, float("nan"))
-        out["n_images"] = self.count
-        out["n_skipped"] = self.skipped
+        out["n_images"] = self.count.long()
+        out["n_skipped"] = self.skipped.long()
         return out

@@ -54,21 +54,27 @@ def umeyama_sim3(
     return rot, mu_dst - scale * rot @ mu_src, scale
 
 
+def align_positions(
+    est_positions: torch.Tensor, gt_positions: torch.Tensor, align: Align = "sim3"
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N, 3) float64 estimate aligned to the GT positions, and the scale applied (1 unless ``sim3``)."""
+    est, gt = est_positions.double(), gt_positions.double()
+    if align == "none":
+        return est, torch.ones((), dtype=torch.float64, device=est.device)
+    if align not in ("sim3", "se3"):
+        raise ValueError(f"align must be 'sim3', 'se3' or 'none', got {align!r}")
+    rot, trans, scale = umeyama_sim3(est, gt, with_scale=align == "sim3")
+    return scale * est @ rot.T + trans, scale
+
+
 def ate(est_positions: torch.Tensor, gt_positions: torch.Tensor, align: Align = "sim3") -> dict[str, torch.Tensor]:
     """Absolute trajectory error of (N, 3) positions after aligning the estimate to the GT.
 
     Returns 0-d float64 tensors ``ate_rmse``, ``ate_mean``, ``ate_max`` (statistics of the per-frame
     Euclidean error) and ``scale`` (the aligning scale applied to the estimate; 1 unless ``sim3``).
     """
-    est, gt = est_positions.double(), gt_positions.double()
-    if align == "none":
-        aligned, scale = est, torch.ones((), dtype=torch.float64, device=est.device)
-    elif align in ("sim3", "se3"):
-        rot, trans, scale = umeyama_sim3(est, gt, with_scale=align == "sim3")
-        aligned = scale * est @ rot.T + trans
-    else:
-        raise ValueError(f"align must be 'sim3', 'se3' or 'none', got {align!r}")
-    err = (aligned - gt).norm(dim=-1)
+    aligned, scale = align_positions(est_positions, gt_positions, align)
+    err = (aligned - gt_positions.double()).norm(dim=-1)
     return {"ate_rmse": (err**2).mean().sqrt(), "ate_mean": err.mean(), "ate_max": err.max(), "scale": scale}
 
 
@@ -152,5 +158,5 @@ class TrajectoryMetrics(Metric):
     def compute(self) -> dict[str, torch.Tensor]:
         out = {name: getattr(self, name) / self.count for name in (*ATE_NAMES, "scale", "rpe_rot_deg", "rpe_trans")}
         out["rpe_trans_dir_deg"] = self.rpe_trans_dir_deg / self.dir_count
-        out["n_clips"] = self.count
+        out["n_clips"] = self.count.long()
         return out

@@ -47,7 +47,9 @@ def _alex_features_state():
     net = _NoTrainLpips(net="alex", pnet_rand=True)
     convs = [m for m in net.net.modules() if isinstance(m, torch.nn.Conv2d)]
     index = (0, 3, 6, 8, 10)  # conv positions in torchvision's alexnet.features
-    return {f"features.{i}.{k}": getattr(c, k).detach().clone() for i, c in zip(index, convs) for k in ("weight", "bias")}
+    return {
+        f"features.{i}.{k}": getattr(conv, k).detach().clone() for i, conv in zip(index, convs) for k in ("weight", "bias")
+    }
 
 
 def test_torch_hub_cache_file_is_used_only_with_matching_hash(tmp_path, monkeypatch, caplog):

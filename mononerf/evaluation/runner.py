@@ -1,0 +1,114 @@
+"""Run one evaluation task from a composed config (``eval.py``, or after training)."""
+
+import logging
+from pathlib import Path
+from typing import Optional
+
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from mononerf.evaluation import io
+from mononerf.evaluation.base import Evaluation
+from mononerf.evaluation.depth import DepthEvaluation
+from mononerf.evaluation.nvs import NVSEvaluation
+from mononerf.evaluation.pose import PoseEvaluation
+
+log = logging.getLogger(__name__)
+
+PROTOCOLS = {"depth": DepthEvaluation, "pose": PoseEvaluation, "nvs": NVSEvaluation}
+TASK_CONFIGS = Path(__file__).resolve().parents[2] / "conf" / "task"
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` → the first CUDA device if there is one, else the CPU."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def load_model(ckpt_path: str, device: torch.device) -> torch.nn.Module:
+    """The ``MonoNeRF`` network of a ``MonoNeRFModule`` checkpoint, in eval mode on ``device``."""
+    from mononerf.lit.module import MonoNeRFModule
+
+    if not Path(ckpt_path).is_file():
+        raise FileNotFoundError(f"ckpt_path: no such checkpoint file: {ckpt_path}")
+    module = MonoNeRFModule.load_from_checkpoint(ckpt_path, map_location="cpu")
+    return module.model.to(device).eval()
+
+
+def build_evaluation(cfg: DictConfig, model: Optional[torch.nn.Module], out_dir: Path) -> Evaluation:
+    """The protocol of ``cfg.task`` with its options; plots and grids go to ``out_dir``."""
+    task = OmegaConf.to_container(cfg.task, resolve=True)
+    name = task.pop("name")
+    task.pop("data", None)
+    placed = {
+        "depth": {"dataset_kind": cfg.data.get("kind")},
+        "pose": {"plots_dir": str(out_dir / "plots")},
+        "nvs": {"grid_path": str(out_dir / "nvs_grid.png")},
+    }[name]
+    export = cfg.export_dir if cfg.export else None
+    return PROTOCOLS[name](model=model, predictions=cfg.predictions, export=export, **task, **placed)
+
+
+def evaluate(cfg: DictConfig, datamodule=None) -> dict:
+    """Evaluate ``cfg.ckpt_path`` (or the saved ``cfg.predictions``) on the test loader of ``cfg.data``.
+
+    Writes ``results.json`` / ``results.md`` to ``cfg.paths.output_dir``; returns ``metrics``,
+    ``baseline`` and ``meta`` (task, checkpoint, dataset, sample count, config) as plain dicts.
+    ``datamodule`` replaces the one ``cfg.data`` describes (anything with ``setup`` and
+    ``test_dataloader``).
+    """
+    if (cfg.get("ckpt_path") is None) == (cfg.get("predictions") is None):
+        raise ValueError("give exactly one of ckpt_path=<checkpoint> or predictions=<folder>")
+    if cfg.predictions is not None and not Path(cfg.predictions).is_dir():
+        raise FileNotFoundError(f"predictions: no such folder: {cfg.predictions}")
+    device = resolve_device(cfg.device)
+    model = load_model(cfg.ckpt_path, device) if cfg.ckpt_path is not None else None
+    if datamodule is None:
+        datamodule = instantiate(cfg.data, **OmegaConf.to_container(cfg.task.data, resolve=True))
+    datamodule.setup("test")
+    out_dir = Path(cfg.paths.output_dir)
+    evaluation = build_evaluation(cfg, model, out_dir)
+    evaluation.to(device)
+    with torch.no_grad():
+        for i, batch in enumerate(datamodule.test_dataloader()):
+            if cfg.get("limit_batches") is not None and i >= cfg.limit_batches:
+                break
+            evaluation.update(io.to_device(batch, device))
+    metrics, baseline = evaluation.finish()
+    meta = {
+        "task": cfg.task.name,
+        "checkpoint": cfg.ckpt_path,
+        "predictions": cfg.predictions,
+        "dataset": {key: cfg.data.get(key) for key in ("kind", "root", "test_split")},
+        "n_samples": evaluation.n_samples,
+        **evaluation.meta(),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+    }
+    table = io.write_results(out_dir, metrics, baseline, meta)
+    log.info("%s evaluation of %d samples (results in %s):\n%s", cfg.task.name, evaluation.n_samples, out_dir, table)
+    return io.plain({"metrics": metrics, "baseline": baseline, "meta": meta})
+
+
+def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict:
+    """Run every task of ``cfg.eval_tasks`` on the training config's data with the task defaults of
+    ``conf/task/``; results go to ``<output_dir>/eval/<task>/``. Returns ``test/<task>/<metric>``."""
+    flat = {}
+    for name in cfg.eval_tasks:
+        eval_cfg = OmegaConf.create(
+            {
+                "task": OmegaConf.load(TASK_CONFIGS / f"{name}.yaml"),
+                "data": OmegaConf.to_container(cfg.data, resolve=True),
+                "paths": {"output_dir": str(Path(cfg.paths.output_dir) / "eval" / name)},
+                "ckpt_path": ckpt_path,
+                "predictions": None,
+                "export": False,
+                "export_dir": None,
+                "device": "auto",
+                "limit_batches": None,
+            }
+        )
+        metrics = evaluate(eval_cfg)["metrics"]
+        flat.update({f"test/{name}/{k}": v for k, v in metrics.items() if isinstance(v, (int, float))})
+    return flat

@@ -1,0 +1,58 @@
+"""Depth protocol: baseline, export / predictions round trip, perfect scores from exported GT."""
+
+import pytest
+from eval_fakes import StubModel, make_batch
+
+from mononerf.evaluation import io
+from mononerf.evaluation.depth import DepthEvaluation
+from mononerf.metrics.depth import METRIC_NAMES
+
+
+def batches():
+    return [make_batch(["seqA", "seqB"], 1, seed=0), make_batch(["seqC"], 1, seed=5, depth_hw=(12, 18))]
+
+
+def run(evaluation):
+    for batch in batches():
+        evaluation.update(batch)
+    return evaluation.finish()
+
+
+@pytest.mark.parametrize("source", ["rendered", "monocular"])
+def test_constant_model_scores_like_the_constant_baseline(source):
+    metrics, baseline = run(DepthEvaluation(StubModel(), depth_source=source))
+    for name in METRIC_NAMES:
+        assert metrics[name].item() == pytest.approx(baseline[name].item(), rel=1e-9), name
+    assert metrics["n_images"].item() == 3
+    assert metrics["ratio_median"].item() != pytest.approx(1.0)  # constant 2 is median-scaled to each GT
+
+
+def test_exported_gt_times_two_scores_perfectly(tmp_path):
+    for batch in batches():
+        for seq, ids, depth in zip(batch["sequence"], batch["frame_ids"], batch["depth"]):
+            io.save_depth(tmp_path, seq, ids[0], 2 * depth[0])
+    metrics, baseline = run(DepthEvaluation(predictions=str(tmp_path)))
+    assert metrics["abs_rel"].item() < 1e-6 and metrics["rmse"].item() < 1e-5
+    assert metrics["a1"].item() == 1.0
+    assert metrics["ratio_median"].item() == pytest.approx(0.5)
+    assert baseline["abs_rel"].item() > 0.1
+
+
+def test_export_round_trip_reproduces_model_metrics(tmp_path):
+    model_metrics, _ = run(DepthEvaluation(StubModel(depth=3.0), export=str(tmp_path)))
+    saved = io.load_depth(tmp_path, "seqC", "000000")
+    assert saved.shape == (1, 1, 12, 18)  # written at GT resolution
+    file_metrics, _ = run(DepthEvaluation(predictions=str(tmp_path)))
+    for name in METRIC_NAMES:
+        assert file_metrics[name].item() == pytest.approx(model_metrics[name].item(), rel=1e-6), name
+
+
+def test_nyu_crop_auto_and_argument_checks(tmp_path):
+    assert DepthEvaluation(StubModel(), crop="auto", dataset_kind="nyu").metrics.crop == (45, 471, 41, 601)
+    assert DepthEvaluation(StubModel(), crop="auto", dataset_kind="scannet").metrics.crop is None
+    with pytest.raises(ValueError):
+        DepthEvaluation(StubModel(), predictions=str(tmp_path))
+    with pytest.raises(ValueError):
+        DepthEvaluation(StubModel(), depth_source="both")
+    with pytest.raises(FileNotFoundError):
+        run(DepthEvaluation(predictions=str(tmp_path)))

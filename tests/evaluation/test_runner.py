@@ -1,0 +1,97 @@
+"""eval.py configs and the runner: results files, predictions mode, a real checkpoint end to end."""
+
+import json
+from pathlib import Path
+
+import lightning
+import pytest
+import torch
+from eval_fakes import make_batch
+from hydra import compose, initialize_config_dir
+
+from mononerf.evaluation import io
+from mononerf.evaluation.runner import evaluate
+
+CONF = Path(__file__).resolve().parents[2] / "conf"
+
+
+class ListDataModule:
+    """Stands in for VideoDataModule: the test loader is a fixed list of batches."""
+
+    def __init__(self, batches):
+        self.batches = batches
+
+    def setup(self, stage=None):
+        pass
+
+    def test_dataloader(self):
+        return self.batches
+
+
+def eval_config(tmp_path, *overrides):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        paths = [f"paths.root_dir={tmp_path}", f"paths.output_dir={tmp_path / 'out'}"]
+        return compose("eval", overrides=[*paths, *overrides])
+
+
+@pytest.mark.parametrize("task", ["depth", "pose", "nvs"])
+def test_task_configs_compose(tmp_path, task):
+    cfg = eval_config(tmp_path, f"task={task}", "data=re10k")
+    assert cfg.task.name == task and cfg.task.data.task == task
+    assert cfg.ckpt_path is None and cfg.export is False
+
+
+def test_predictions_mode_writes_results(tmp_path):
+    batches = [make_batch(["seqA", "seqB"], 1)]
+    for seq, ids, depth in zip(batches[0]["sequence"], batches[0]["frame_ids"], batches[0]["depth"]):
+        io.save_depth(tmp_path / "pred", seq, ids[0], 2 * depth[0])
+    cfg = eval_config(tmp_path, "task=depth", f"predictions={tmp_path / 'pred'}")
+    evaluate(cfg, datamodule=ListDataModule(batches))
+    results = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert results["abs_rel"] < 1e-6 and results["baseline"]["abs_rel"] > 0.1
+    assert results["n_samples"] == 2 and results["task"] == "depth" and results["checkpoint"] is None
+    assert results["dataset"]["kind"] == "re10k" and results["config"]["task"]["depth_source"] == "rendered"
+    assert "| abs_rel |" in (tmp_path / "out" / "results.md").read_text()
+
+
+def test_exactly_one_source_of_predictions(tmp_path):
+    with pytest.raises(ValueError, match="exactly one"):
+        evaluate(eval_config(tmp_path), datamodule=ListDataModule([]))
+    with pytest.raises(FileNotFoundError):
+        evaluate(eval_config(tmp_path, f"predictions={tmp_path / 'missing'}"), datamodule=ListDataModule([]))
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    from mononerf.lit.module import MonoNeRFModule
+
+    torch.manual_seed(0)
+    net = dict(num_planes=4, num_scales=1, depth_encoder=dict(width=0.5))
+    module = MonoNeRFModule(net=net, loss={}, optimizer={"_target_": "torch.optim.Adam", "_partial_": True})
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.ckpt"
+    checkpoint = {"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams)}
+    torch.save({**checkpoint, "pytorch-lightning_version": lightning.__version__}, path)
+    return path
+
+
+def square_batch(frames, seed, size=64):
+    """A one-clip batch at a size the backbones accept."""
+    batch = make_batch(["seqA"], frames, seed=seed)
+    batch["images"] = torch.nn.functional.interpolate(batch["images"][0], size=(size, size))[None]
+    batch["K"] = torch.tensor([[50.0, 0, size / 2], [0, 50.0, size / 2], [0, 0, 1]]).expand(1, frames, 3, 3)
+    return batch
+
+
+@pytest.mark.parametrize(
+    "task, frames, key",
+    [
+        ("nvs", 2, "psnr"),  # exercises every model entry point but predict_depth
+        pytest.param("depth", 1, "abs_rel", marks=pytest.mark.slow),
+        pytest.param("pose", 4, "ate_rmse", marks=pytest.mark.slow),
+    ],
+)
+def test_real_checkpoint_end_to_end(tmp_path, tiny_checkpoint, no_lpips, task, frames, key):
+    cfg = eval_config(tmp_path, f"task={task}", f"ckpt_path={tiny_checkpoint}", "export=true", "device=cpu")
+    results = evaluate(cfg, datamodule=ListDataModule([square_batch(frames, 0)]))
+    assert torch.isfinite(torch.tensor(results["metrics"][key])) and key in results["baseline"]
+    assert any((tmp_path / "out" / "predictions").iterdir())
