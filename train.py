@@ -52,7 +52,7 @@ def train(cfg: DictConfig) -> dict:
     validate(cfg)
     pl.seed_everything(cfg.seed, workers=True)
     ckpt_path = resolve_checkpoint(cfg)
-    datamodule = instantiate(cfg.data)
+    datamodule = instantiate(cfg.data, _convert_="all")
     module = build_module(cfg)
     callbacks = [instantiate(c) for c in cfg.get("callbacks", {}).values()]
     loggers = [instantiate(c) for c in cfg.get("logger", {}).values()] if cfg.get("logger") else False
