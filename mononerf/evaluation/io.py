@@ -131,6 +131,9 @@ def results_table(metrics: dict, baseline: dict) -> str:
     lines = ["| metric | model | baseline |", "|---|---|---|"]
     for name, value in metrics.items():
         lines.append(f"| {name} | {_cell(value)} | {_cell(baseline.get(name)) if name in baseline else ''} |")
+    for name, value in baseline.items():  # baselines without a model counterpart of the same name
+        if name not in metrics:
+            lines.append(f"| {name} |  | {_cell(value)} |")
     return "\n".join(lines)
 
 

@@ -70,6 +70,7 @@ class PoseEvaluation(Evaluation):
         super().__init__(model, predictions, export)
         self.metrics = TrajectoryMetrics(align, convention)
         self.baseline = TrajectoryMetrics(align, convention)
+        self.constant_velocity = TrajectoryMetrics(align, convention)
         self.plots_dir = Path(plots_dir) if plots_dir is not None else None
         self.max_plots = max_plots
         self.exported: dict[str, list[tuple[torch.Tensor, torch.Tensor]]] = defaultdict(list)
@@ -87,6 +88,7 @@ class PoseEvaluation(Evaluation):
             est = torch.stack([self.load(s, t) for s, t in zip(batch["sequence"], batch["timestamps"])]).to(gt)
         self.metrics.update(est, gt)
         self.baseline.update(torch.eye(4, dtype=gt.dtype, device=gt.device).expand_as(gt), gt)
+        self.constant_velocity.update(constant_velocity_trajectory(gt), gt)
         for seq, frames, stamps, e, g in zip(batch["sequence"], batch["frame_ids"], batch["timestamps"], est, gt):
             if self.export is not None:
                 self.exported[seq].append((stamps, e))
@@ -108,5 +110,24 @@ class PoseEvaluation(Evaluation):
             stamps = torch.cat([s for s, _ in clips])
             order = stamps.argsort()
             io.write_tum(self.export / f"{seq}.txt", stamps[order], torch.cat([c for _, c in clips])[order])
-        baseline = self.baseline.compute()
-        return self.metrics.compute(), {name: baseline[name] for name in ATE_NAMES}
+        baseline, straight = self.baseline.compute(), self.constant_velocity.compute()
+        return self.metrics.compute(), {
+            **{name: baseline[name] for name in ATE_NAMES},
+            **{f"constant_velocity_{name}": straight[name] for name in ATE_NAMES},
+        }
+
+    def to(self, device: torch.device) -> "PoseEvaluation":
+        super().to(device)
+        self.constant_velocity.to(device)
+        return self
+
+
+def constant_velocity_trajectory(gt: torch.Tensor) -> torch.Tensor:
+    """(B, N, 4, 4) c2w of a camera moving forward at constant speed without rotating.
+
+    After Sim(3) alignment this is the best uniformly sampled straight line through the GT path: the
+    trivial baseline that a pose estimate must beat on near-straight clips.
+    """
+    est = torch.eye(4, dtype=gt.dtype, device=gt.device).repeat(*gt.shape[:2], 1, 1)
+    est[..., 2, 3] = torch.arange(gt.shape[1], dtype=gt.dtype, device=gt.device)
+    return est

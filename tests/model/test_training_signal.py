@@ -1,0 +1,89 @@
+"""The objective gives the right signal: gradients reach every network, terms have the expected sign,
+the calibration switch removes exactly its two terms, and one clip can be overfit."""
+
+import pytest
+import torch
+
+from datamodules.datamodule import VideoDataModule
+from mononerf.geometry.poses import relative_pose
+from mononerf.losses.calibration import reprojection
+from mononerf.lit.module import MonoNeRFModule
+
+ADAM = {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-3}
+
+
+def small_module(calibration: bool = True, planes: int = 8) -> MonoNeRFModule:
+    torch.manual_seed(0)
+    return MonoNeRFModule(
+        net={"num_planes": planes, "num_scales": 2, "depth_encoder": {"width": 0.5}},
+        loss={},
+        optimizer=ADAM,
+        calibration=calibration,
+    )
+
+
+@pytest.fixture(scope="module")
+def clip_batch(synthetic_root) -> dict:
+    dm = VideoDataModule(kind="re10k", root=str(synthetic_root), image_size=[64, 64], batch_size=2, num_workers=0)
+    dm.setup("fit")
+    return next(iter(dm.train_dataloader()))
+
+
+def test_gradients_reach_all_three_networks(clip_batch):
+    module = small_module()
+    terms = module.objective(clip_batch, module.model(clip_batch))
+    assert all(torch.isfinite(v) for v in terms.values())
+    terms["total"].backward()
+    for net in (module.model.depth_encoder, module.model.pose_encoder, module.model.mpi_decoder):
+        grads = [p.grad.abs().sum() for p in net.parameters() if p.grad is not None]
+        assert grads and sum(grads) > 0
+
+
+def test_calibration_off_removes_exactly_consist_and_reproj(clip_batch):
+    on, off = small_module(True), small_module(False)
+    torch.manual_seed(1)
+    t_on = on.objective(clip_batch, on.model(clip_batch))
+    torch.manual_seed(1)
+    t_off = off.objective(clip_batch, off.model(clip_batch))
+    assert t_on["consist"] > 0 and t_on["reproj"] > 0
+    assert t_off["consist"] == 0 and t_off["reproj"] == 0
+    for key in ("l1", "ssim", "smooth", "smooth_mono"):
+        assert torch.allclose(t_on[key], t_off[key]), key
+
+
+def test_ground_truth_depth_and_pose_give_near_zero_reprojection(clip_batch):
+    b = clip_batch
+    s = int(b["source_index"][0])
+    targets = [j for j in range(b["images"].shape[1]) if j != s]
+    T = torch.stack([relative_pose(b["c2w"][:, s], b["c2w"][:, j]) for j in targets], dim=1)
+    depth = b["depth"][:, s].clamp_min(0.1)
+    gt, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, T, b["K"][:, s], automask=False)
+    zero, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, torch.eye(4).expand_as(T), b["K"][:, s], automask=False)
+    wrong, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, torch.linalg.inv(T), b["K"][:, s], automask=False)
+    assert gt < 0.5 * zero and gt < 0.5 * wrong
+
+
+@pytest.mark.slow
+def test_one_clip_can_be_overfit(clip_batch):
+    """A few hundred CPU steps on one clip: the photometric loss falls by a large factor and the
+    rendered targets beat copying the source frame."""
+    module = small_module(planes=8)
+    batch = {k: v[:1] if torch.is_tensor(v) else v for k, v in clip_batch.items()}
+    optimizer = torch.optim.Adam(module.parameters(), lr=1e-3)
+    first = None
+    for _ in range(200):
+        out = module.model(batch)
+        terms = module.objective(batch, out)
+        optimizer.zero_grad()
+        terms["total"].backward()
+        optimizer.step()
+        first = first if first is not None else float(terms["l1"])
+    module.eval()
+    with torch.no_grad():
+        out = module.model(batch)
+    s, targets = out["source_index"], out["target_index"]
+    truth = batch["images"][:, targets].flatten(0, 1)
+    copy = batch["images"][:, s].expand_as(truth)
+    psnr = lambda a: float(-10 * torch.log10(((a - truth) ** 2).mean()))
+    assert float(terms["l1"]) < first / 3
+    assert psnr(out["target"][0]["rgb"]) > psnr(copy) + 1.0

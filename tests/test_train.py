@@ -1,0 +1,76 @@
+"""`train.py` end to end: every experiment config composes and trains, and resuming continues exactly."""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+EXPERIMENTS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
+
+
+def run_train(*overrides: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    """Run ``python train.py`` with overrides; fails the test with its output on a non-zero exit."""
+    proc = subprocess.run([sys.executable, "train.py", *overrides], cwd=cwd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-5000:]
+    return proc
+
+
+def tiny(tmp_path: Path, data_root: Path, *extra: str) -> list[str]:
+    return [
+        "debug=smoke",
+        "trainer=cpu",
+        f"data.root={data_root}",
+        f"paths.log_dir={tmp_path}",
+        *extra,
+    ]
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_every_experiment_config_trains_two_steps(experiment, synthetic_root, tmp_path):
+    data_root = synthetic_root / "scannet" if "scannet" in experiment else synthetic_root
+    run_train(*tiny(tmp_path, data_root, f"experiment={experiment}", "trainer=cpu", "trainer.precision=32-true",
+                    "eval_tasks=[]", "run_name=smoke"))
+    assert (tmp_path / "train" / "smoke" / "checkpoints" / "last.ckpt").is_file()
+
+
+def _csv_rows(run: Path) -> list[dict]:
+    with open(run / "csv" / "version_0" / "metrics.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_resume_continues_step_learning_rate_and_metrics(synthetic_root, tmp_path):
+    common = tiny(tmp_path, synthetic_root, "run_name=resume", "trainer.max_epochs=-1",
+                  "optim.scheduler.milestones=[1]", "trainer.limit_train_batches=2", "trainer.val_check_interval=2")
+    run_train(*common, "trainer.max_steps=4")
+    run = tmp_path / "train" / "resume"
+    first = torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)
+    assert first["global_step"] == 4
+    rows_before = len(_csv_rows(run))
+    run_train(*common, "trainer.max_steps=8", "ckpt_path=last")
+    second = torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)
+    assert second["global_step"] == 8
+    # the learning rate keeps following the schedule across the restart (halved after epoch 1)
+    assert second["lr_schedulers"][0]["last_epoch"] == 4
+    assert second["optimizer_states"][0]["param_groups"][0]["lr"] == pytest.approx(0.5e-4)
+    rows = _csv_rows(run)
+    assert len(rows) > rows_before
+    steps = [int(r["step"]) for r in rows if r.get("train/loss")]
+    assert max(steps) >= 6 and steps == sorted(steps)
+
+
+def test_bad_config_stops_with_one_clear_line(synthetic_root, tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "train.py", *tiny(tmp_path, synthetic_root, "model.num_planes=1")],
+        cwd=ROOT, capture_output=True, text=True,
+    )
+    assert proc.returncode != 0
+    assert "model.num_planes must be an integer >= 2, got 1" in proc.stderr
+    proc = subprocess.run(
+        [sys.executable, "train.py", *tiny(tmp_path, synthetic_root, "data.image_size=[60,64]")],
+        cwd=ROOT, capture_output=True, text=True,
+    )
+    assert "data.image_size must be [H, W] with positive multiples of 32" in proc.stderr
