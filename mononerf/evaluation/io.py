@@ -118,7 +118,8 @@ def plain(value: Any) -> Any:
     return value
 
 
-def _cell(value: Optional[float]) -> str:
+def cell(value: Optional[float]) -> str:
+    """A table cell: 4 decimals for floats, "n/a" for a missing value."""
     if value is None:
         return "n/a"
     if isinstance(value, float) and not math.isfinite(value):
@@ -130,10 +131,10 @@ def results_table(metrics: dict, baseline: dict) -> str:
     """Markdown table: one row per metric, columns model and baseline."""
     lines = ["| metric | model | baseline |", "|---|---|---|"]
     for name, value in metrics.items():
-        lines.append(f"| {name} | {_cell(value)} | {_cell(baseline.get(name)) if name in baseline else ''} |")
+        lines.append(f"| {name} | {cell(value)} | {cell(baseline.get(name)) if name in baseline else ''} |")
     for name, value in baseline.items():  # baselines without a model counterpart of the same name
         if name not in metrics:
-            lines.append(f"| {name} |  | {_cell(value)} |")
+            lines.append(f"| {name} |  | {cell(value)} |")
     return "\n".join(lines)
 
 

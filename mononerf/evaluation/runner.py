@@ -91,10 +91,36 @@ def evaluate(cfg: DictConfig, datamodule=None) -> dict:
     return io.plain({"metrics": metrics, "baseline": baseline, "meta": meta})
 
 
+HEADLINES = {
+    "depth": [("abs_rel", "abs_rel", "constant depth"), ("a1", "a1", "constant depth")],
+    "pose": [
+        ("ate_rmse", "ate_rmse", "zero motion"),
+        ("ate_rmse", "constant_velocity_ate_rmse", "constant velocity"),
+    ],
+    "nvs": [("psnr", "psnr", "copy source"), ("ssim", "ssim", "copy source"), ("lpips", "lpips", "copy source")],
+}
+
+
+def summary_table(results: dict) -> str:
+    """One markdown table of the headline metrics of several tasks, each next to its trivial baseline.
+
+    ``results`` maps a task name to the dict returned by ``evaluate``.
+    """
+    lines = ["| task | metric | model | baseline | baseline value |", "|---|---|---|---|---|"]
+    for task, result in results.items():
+        for metric, baseline_key, baseline_name in HEADLINES.get(task, []):
+            model_value, base_value = result["metrics"].get(metric), result["baseline"].get(baseline_key)
+            lines.append(
+                f"| {task} | {metric} | {io.cell(model_value)} | {baseline_name} | {io.cell(base_value)} |"
+            )
+    return "\n".join(lines)
+
+
 def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict:
     """Run every task of ``cfg.eval_tasks`` on the training config's data with the task defaults of
-    ``conf/task/``; results go to ``<output_dir>/eval/<task>/``. Returns ``test/<task>/<metric>``."""
-    flat = {}
+    ``conf/task/``; results go to ``<output_dir>/eval/<task>/`` and a combined table to
+    ``<output_dir>/eval/summary.md``. Returns ``test/<task>/<metric>``."""
+    flat, results = {}, {}
     for name in cfg.eval_tasks:
         eval_cfg = OmegaConf.create(
             {
@@ -109,6 +135,10 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict:
                 "limit_batches": None,
             }
         )
-        metrics = evaluate(eval_cfg)["metrics"]
-        flat.update({f"test/{name}/{k}": v for k, v in metrics.items() if isinstance(v, (int, float))})
+        results[name] = evaluate(eval_cfg)
+        flat.update({f"test/{name}/{k}": v for k, v in results[name]["metrics"].items() if isinstance(v, (int, float))})
+    table = summary_table(results)
+    summary = Path(cfg.paths.output_dir) / "eval" / "summary.md"
+    summary.write_text(f"Held-out test split of {cfg.data.root}, checkpoint {ckpt_path}\n\n{table}\n")
+    log.info("results on the test split (%s):\n%s", summary, table)
     return flat
