@@ -13,6 +13,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from mononerf.config import build_module, validate
+from mononerf.sweep import run_job
 
 log = logging.getLogger("mononerf.train")
 
@@ -71,7 +72,7 @@ def train(cfg: DictConfig) -> dict:
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     OmegaConf.set_struct(cfg, True)
-    metrics = train(cfg)
+    metrics = run_job(cfg, train)
     return metrics.get("val/loss")
 
 
