@@ -21,7 +21,8 @@ $(DATA)/.complete: $(STAMP)
 data: $(DATA)/.complete
 
 demo: $(DATA)/.complete
-	$(BIN)/python scripts/demo.py --data $(DATA)
+	$(BIN)/python -m datamodules.synthetic --out $(DATA) --preview outputs/demo_preview.png
+	$(BIN)/python train.py experiment=demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
