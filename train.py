@@ -4,6 +4,7 @@ See README.md ("Training") for the config groups, resuming and sweeps.
 """
 
 import logging
+import re
 from pathlib import Path
 
 import hydra
@@ -16,13 +17,14 @@ from mononerf.config import build_module, validate
 from mononerf.sweep import run_job
 
 log = logging.getLogger("mononerf.train")
+TIMESTAMP = re.compile(r"\d{4}-\d{2}-\d{2}_\d{2}-\d{2}-\d{2}")  # the default run_name
 
 
 def resolve_checkpoint(cfg: DictConfig) -> str | None:
     """Turn ``ckpt_path`` into a file path.
 
     ``last`` means ``<run folder>/checkpoints/last.ckpt``; when that folder has none and the run
-    name is the default timestamp, the most recent run of the same task that has one is resumed
+    name is the default timestamp, the most recent timestamped run of the task that has one is resumed
     (its folder becomes this run's output folder, so checkpoints and metrics continue there).
     """
     ckpt = cfg.get("ckpt_path")
@@ -36,9 +38,10 @@ def resolve_checkpoint(cfg: DictConfig) -> str | None:
     if own.is_file():
         return str(own)
     runs = sorted(
-        Path(cfg.paths.log_dir, cfg.task_name).glob("*/checkpoints/last.ckpt"), key=lambda p: p.stat().st_mtime
+        (p for p in Path(cfg.paths.log_dir, cfg.task_name).glob("*/checkpoints/last.ckpt") if TIMESTAMP.fullmatch(p.parents[1].name)),
+        key=lambda p: p.stat().st_mtime,
     )
-    if HydraConfig.get().mode.name == "RUN" and runs:
+    if HydraConfig.get().mode.name == "RUN" and TIMESTAMP.fullmatch(str(cfg.run_name)) and runs:
         run_dir = runs[-1].parent.parent
         log.info("resuming the most recent run %s", run_dir)
         with open_dict(cfg):
