@@ -10,8 +10,10 @@ import torch
 from kornia.geometry.depth import warp_frame_depth
 
 from mononerf.losses.photometric import photometric_error
+from mononerf.precision import full_precision
 
 
+@full_precision
 def inverse_depth_consistency(depth_mono: torch.Tensor, depth_rendered: torch.Tensor) -> torch.Tensor:
     """``mean |1/D − 1/D̂|`` over (B,1,H,W) depths."""
     return (1.0 / depth_mono - 1.0 / depth_rendered).abs().mean()
@@ -32,6 +34,7 @@ def warp_target_to_source(
     return warped[:, :3], (warped[:, 3:] > 0.999).to(target.dtype)
 
 
+@full_precision
 def reprojection(
     source: torch.Tensor,
     targets: torch.Tensor,

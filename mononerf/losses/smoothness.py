@@ -3,7 +3,10 @@
 import torch
 from kornia.losses import inverse_depth_smoothness_loss
 
+from mononerf.precision import full_precision
 
+
+@full_precision
 def edge_aware_smoothness(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
     """``mean|∂x d*| e^{−|∂x I|} + mean|∂y d*| e^{−|∂y I|}`` with ``d* = d / mean(d)`` per image.
 

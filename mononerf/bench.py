@@ -1,0 +1,467 @@
+"""Speed and memory benchmark of training and inference: ``python -m mononerf.bench``.
+
+For every config ``HxWxDxB`` (image height, width, planes, batch) it measures the training step
+(forward, objective, backward, gradient clipping, optimizer step) on random clips, the split of
+its time between the sub-networks, the renderer, the losses and the optimizer (torch.profiler;
+backward ops are attributed to the stage whose forward op created them), its FLOPs
+(``FlopCounterMode``: convolutions and matrix products) against a plain matmul in the same dtype,
+peak memory, inference latencies (monocular depth, MPI build, novel view from a cached MPI) and
+the data loader's throughput on the configured dataset. The model, loss weights, optimizer and
+data loader come from the Hydra configs in ``conf/`` (``--override`` adds Hydra overrides).
+
+Prints one JSON object on stdout and a table on stderr.
+"""
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+from torch.profiler import ProfilerActivity, profile, record_function
+from torch.utils.flop_counter import FlopCounterMode
+
+from mononerf.config import module_kwargs
+from mononerf.lit.module import MonoNeRFModule
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_CONFIGS = "256x256x64x4,128x128x16x4"
+SUBNETS = ("depth_encoder", "pose_encoder", "mpi_decoder")
+STAGES = (*SUBNETS, "renderer", "losses", "optimizer", "other")
+RANGE = "stage::"
+BACKWARD = "autograd::engine::evaluate_function:"
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """Image size, plane count and batch of one benchmarked configuration."""
+
+    height: int
+    width: int
+    planes: int
+    batch: int
+
+    @classmethod
+    def parse(cls, text: str) -> "BenchConfig":
+        parts = text.lower().split("x")
+        if len(parts) != 4 or not all(p.isdigit() for p in parts):
+            raise argparse.ArgumentTypeError(f"config must look like HxWxDxB (e.g. 256x256x64x4), got {text!r}")
+        return cls(*map(int, parts))
+
+    def __str__(self) -> str:
+        return f"{self.height}x{self.width}x{self.planes}x{self.batch}"
+
+
+# -- set-up ----------------------------------------------------------------------------------------
+def compose_config(bc: BenchConfig, overrides: list[str]) -> DictConfig:
+    """The training config of ``python train.py`` at this size, plus user overrides."""
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(
+            "train",
+            overrides=[
+                f"paths.root_dir={ROOT}",
+                f"model.num_planes={bc.planes}",
+                f"data.image_size=[{bc.height},{bc.width}]",
+                f"data.batch_size={bc.batch}",
+                *overrides,
+            ],
+        )
+
+
+def build(cfg: DictConfig, device: torch.device) -> tuple[MonoNeRFModule, torch.optim.Optimizer]:
+    """The LightningModule of the config and its optimizer."""
+    module = MonoNeRFModule(**module_kwargs(cfg)).to(device)
+    optim = module.configure_optimizers()
+    return module, optim["optimizer"] if isinstance(optim, dict) else optim
+
+
+def random_clip(bc: BenchConfig, clip_length: int, device: torch.device) -> dict:
+    """A training batch of random frames with a 70°-ish pinhole camera, middle frame as source."""
+    f = 0.7 * bc.width
+    K = torch.tensor([[f, 0, (bc.width - 1) / 2], [0, f, (bc.height - 1) / 2], [0, 0, 1]], device=device)
+    return {
+        "images": torch.rand(bc.batch, clip_length, 3, bc.height, bc.width, device=device),
+        "K": K.expand(bc.batch, clip_length, 3, 3).contiguous(),
+        "source_index": clip_length // 2,
+    }
+
+
+def autocast(device: torch.device, precision: str):
+    """Mixed-precision context as in Lightning's ``bf16-mixed`` (a no-op for fp32)."""
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
+
+
+def synchronize(device: torch.device):
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def timed(fn, repeats: int, warmup: int, device: torch.device) -> list[float]:
+    """Wall-clock seconds of ``repeats`` calls of ``fn`` after ``warmup`` untimed calls."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        synchronize(device)
+        start = time.perf_counter()
+        fn()
+        synchronize(device)
+        times.append(time.perf_counter() - start)
+    return times
+
+
+# -- memory ----------------------------------------------------------------------------------------
+def reset_peak_memory(device: torch.device):
+    """Reset the CUDA peak counter, or the process's peak RSS (Linux ``clear_refs``)."""
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+        return
+    with contextlib.suppress(OSError):
+        Path("/proc/self/clear_refs").write_text("5")
+
+
+def peak_memory_mb(device: torch.device) -> float:
+    """CUDA max allocated, or the process's peak RSS since the last reset."""
+    if device.type == "cuda":
+        return torch.cuda.max_memory_allocated(device) / 2**20
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+# -- training step ---------------------------------------------------------------------------------
+class TrainStep:
+    """One optimisation step of the LightningModule's model and objective (as ``trainer.fit`` runs it)."""
+
+    def __init__(self, module: MonoNeRFModule, optimizer, batch: dict, precision: str, clip_norm: float | None):
+        self.module, self.optimizer, self.batch = module, optimizer, batch
+        self.precision, self.clip_norm = precision, clip_norm
+        self.device = batch["images"].device
+
+    def forward(self) -> torch.Tensor:
+        with autocast(self.device, self.precision):
+            with record_function(RANGE + "model"):
+                out = self.module.model(self.batch)
+            with record_function(RANGE + "losses"):
+                return self.module.objective(self.batch, out)["total"]
+
+    def __call__(self):
+        self.forward().backward()
+        with record_function(RANGE + "optimizer"):
+            if self.clip_norm:
+                torch.nn.utils.clip_grad_norm_(self.module.parameters(), self.clip_norm)
+            self.optimizer.step()
+            self.optimizer.zero_grad(set_to_none=True)
+
+
+@contextlib.contextmanager
+def subnet_ranges(model: torch.nn.Module):
+    """Profiler ranges ``stage::<name>`` around the forward of each sub-network."""
+    open_ranges, handles = [], []
+
+    def enter(name):
+        def hook(module, args):
+            open_ranges.append(record_function(RANGE + name).__enter__())
+
+        return hook
+
+    def leave(module, args, output):
+        open_ranges.pop().__exit__(None, None, None)
+
+    for name in SUBNETS:
+        sub = getattr(model, name)
+        handles += [sub.register_forward_pre_hook(enter(name)), sub.register_forward_hook(leave)]
+    try:
+        yield
+    finally:
+        for handle in handles:
+            handle.remove()
+
+
+def _stage_of(event) -> str | None:
+    """Innermost ``stage::`` range around a profiler event (``model`` itself means the renderer)."""
+    while event is not None:
+        if event.name.startswith(RANGE):
+            name = event.name[len(RANGE):]
+            return "renderer" if name == "model" else name
+        event = event.cpu_parent
+    return None
+
+
+def _has_backward_ancestor(event) -> bool:
+    event = event.cpu_parent
+    while event is not None:
+        if event.name.startswith(BACKWARD):
+            return True
+        event = event.cpu_parent
+    return False
+
+
+def stage_breakdown(step: TrainStep) -> dict:
+    """Forward and backward milliseconds per stage of one profiled step.
+
+    Backward nodes are charged to the stage of the forward op with the same sequence number;
+    gradient accumulation into parameters and anything else unmatched is ``other``.
+    """
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if step.device.type == "cuda" else [])
+    with subnet_ranges(step.module.model), profile(activities=activities) as prof:
+        step()
+        synchronize(step.device)
+    events = prof.events()
+
+    def duration(e) -> float:
+        return (e.device_time_total if step.device.type == "cuda" else e.cpu_time_total) / 1e3
+
+    fwd = dict.fromkeys(STAGES, 0.0)
+    bwd = dict.fromkeys(STAGES, 0.0)
+    seq_stage = {}
+    for e in events:
+        if e.name.startswith(RANGE):
+            name = e.name[len(RANGE):]
+            fwd["renderer" if name == "model" else name] += duration(e)
+            if name in SUBNETS:
+                fwd["renderer"] -= duration(e)
+        elif e.sequence_nr >= 0 and not e.name.startswith(BACKWARD) and e.sequence_nr not in seq_stage:
+            seq_stage[e.sequence_nr] = _stage_of(e)
+    for e in events:
+        if e.name.startswith(BACKWARD) and not _has_backward_ancestor(e):
+            bwd[seq_stage.get(e.sequence_nr) or "other"] += duration(e)
+    total = sum(fwd.values()) + sum(bwd.values())
+    return {
+        s: {"forward_ms": round(fwd[s], 1), "backward_ms": round(bwd[s], 1), "share": round((fwd[s] + bwd[s]) / total, 3)}
+        for s in STAGES
+        if fwd[s] or bwd[s]
+    }
+
+
+def step_flops(step: TrainStep) -> dict:
+    """FLOPs of one forward + backward, total and per sub-network (``FlopCounterMode``)."""
+    counter = FlopCounterMode(display=False)
+    with counter:
+        step.forward().backward()
+    step.optimizer.zero_grad(set_to_none=True)
+    per_module = counter.get_flop_counts()
+    subnets = {}
+    for name in SUBNETS:
+        key = next((k for k in per_module if k.count(".") == 1 and k.endswith("." + name)), None)
+        subnets[name] = sum(per_module[key].values()) if key else 0
+    return {"total": counter.get_total_flops(), **subnets}
+
+
+def matmul_flops_per_s(device: torch.device, dtype: torch.dtype, size: int, repeats: int = 5) -> float:
+    """Achieved FLOP/s of a square ``size``² matmul on this device and dtype."""
+    a = torch.randn(size, size, device=device, dtype=dtype)
+    b = torch.randn(size, size, device=device, dtype=dtype)
+    seconds = statistics.median(timed(lambda: a @ b, repeats, 2, device))
+    return 2 * size**3 / seconds
+
+
+def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device) -> dict:
+    """Step time, throughput, peak memory, stage split and FLOPs of one training config."""
+    torch.manual_seed(0)
+    module, optimizer = build(cfg, device)
+    module.train()
+    batch = random_clip(bc, int(cfg.data.clip_length), device)
+    step = TrainStep(module, optimizer, batch, args.precision, cfg.trainer.get("gradient_clip_val"))
+    reset_peak_memory(device)
+    times = timed(step, args.steps, args.warmup, device)
+    seconds = statistics.median(times)
+    result = {
+        "step_s": round(seconds, 4),
+        "step_s_all": [round(t, 4) for t in times],
+        "images_per_s": round(bc.batch / seconds, 3),
+        "peak_memory_mb": round(peak_memory_mb(device), 1),
+    }
+    if not args.no_profile:
+        result["stages"] = stage_breakdown(step)
+    if not args.no_flops:
+        flops = step_flops(step)
+        result["flops"] = flops
+        result["achieved_flop_per_s"] = flops["total"] / seconds
+    return result
+
+
+# -- inference -------------------------------------------------------------------------------------
+def bench_inference(cfg: DictConfig, bc: BenchConfig, args, device: torch.device) -> dict:
+    """Single-image latencies in evaluation mode: depth, MPI build, novel view from a cached MPI."""
+    torch.manual_seed(0)
+    module, _ = build(cfg, device)
+    net = module.model.eval()
+    clip = random_clip(BenchConfig(bc.height, bc.width, bc.planes, 1), 1, device)
+    image, K = clip["images"][:, 0], clip["K"][:, 0]
+    T = torch.eye(4, device=device)[None].clone()
+    T[0, :3, 3] = torch.tensor([0.05, -0.02, 0.1])
+    repeats = max(args.steps, 3)
+    with torch.inference_mode(), autocast(device, args.precision):
+        depth = timed(lambda: net.predict_depth(image), repeats, 1, device)
+        build_mpi = timed(lambda: net.build_mpi(image), repeats, 1, device)
+        mpi = net.build_mpi(image)
+        render = timed(lambda: net.render(mpi, K, K, T), 3 * repeats, 2, device)
+    view_s = statistics.median(render)
+    return {
+        "depth_ms": round(1e3 * statistics.median(depth), 2),
+        "mpi_build_ms": round(1e3 * statistics.median(build_mpi), 2),
+        "render_ms": round(1e3 * view_s, 2),
+        "views_per_s": round(1.0 / view_s, 2),
+    }
+
+
+# -- data ------------------------------------------------------------------------------------------
+def bench_data(cfg: DictConfig, batches: int) -> dict:
+    """Training clips/s of the configured data module and workers (the first batch is not timed)."""
+    datamodule = instantiate(cfg.data, _convert_="all")
+    datamodule.setup("fit")
+    loader = datamodule.train_dataloader()
+    iterator = iter(loader)
+    next(iterator)
+    clips, start = 0, time.perf_counter()
+    for _ in range(batches):
+        try:
+            clips += next(iterator)["images"].shape[0]
+        except StopIteration:
+            break
+    seconds = time.perf_counter() - start
+    return {
+        "root": str(cfg.data.root),
+        "num_workers": int(cfg.data.num_workers),
+        "clips": clips,
+        "clips_per_s": round(clips / seconds, 2),
+    }
+
+
+# -- report ----------------------------------------------------------------------------------------
+def _cpu_model() -> str:
+    info = Path("/proc/cpuinfo")
+    lines = info.read_text().splitlines() if info.exists() else []
+    return next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")), platform.processor())
+
+
+def machine(device: torch.device) -> dict:
+    """Hardware, software and load of this run."""
+    cpu = _cpu_model()
+    return {
+        "device": torch.cuda.get_device_name(device) if device.type == "cuda" else cpu,
+        "cpu": cpu,
+        "cpu_count": os.cpu_count(),
+        "torch": torch.__version__,
+        "python": platform.python_version(),
+        "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
+        "torch_threads": torch.get_num_threads(),
+        "loadavg": [round(v, 2) for v in os.getloadavg()],
+    }
+
+
+def table(report: dict) -> str:
+    """Human-readable summary of ``report``."""
+    lines = [
+        f"{report['machine']['device']}, {report['precision']}, {report['machine']['torch_threads']} threads, "
+        f"load {report['machine']['loadavg']} -> {report['loadavg_end']}",
+        f"{'config':<16}{'s/step':>9}{'img/s':>8}{'peak MB':>10}{'GFLOP':>9}{'%matmul':>9}"
+        f"{'depth ms':>10}{'MPI ms':>9}{'views/s':>9}{'clips/s':>9}",
+    ]
+    for name, r in report["configs"].items():
+        t, i, d = r.get("train", {}), r.get("inference", {}), r.get("data", {})
+        flops = t.get("flops", {}).get("total")
+        ratio = t["achieved_flop_per_s"] / report["matmul_flop_per_s"] if "achieved_flop_per_s" in t else None
+        cells = [
+            t.get("step_s"), t.get("images_per_s"), t.get("peak_memory_mb"),
+            flops / 1e9 if flops else None, 100 * ratio if ratio else None,
+            i.get("depth_ms"), i.get("mpi_build_ms"), i.get("views_per_s"), d.get("clips_per_s"),
+        ]
+        widths = (9, 8, 10, 9, 9, 10, 9, 9, 9)
+        lines.append(f"{name:<16}" + "".join(_cell(c, w) for c, w in zip(cells, widths)))
+        for stage, split in t.get("stages", {}).items():
+            lines.append(f"    {stage:<14}{split['forward_ms']:>10.1f} ms fwd{split['backward_ms']:>10.1f} ms bwd{100 * split['share']:>7.1f} %")
+        if "error" in r:
+            lines.append(f"    error: {r['error']}")
+    return "\n".join(lines)
+
+
+def _cell(value, width: int) -> str:
+    if value is None:
+        return f"{'-':>{width}}"
+    return f"{value:>{width}.3g}" if isinstance(value, float) else f"{value:>{width}}"
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m mononerf.bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--configs", default=DEFAULT_CONFIGS, help="comma-separated HxWxDxB (height, width, planes, batch)")
+    p.add_argument("--steps", type=int, default=5, help="timed training steps per config (median reported)")
+    p.add_argument("--warmup", type=int, default=2, help="untimed steps before timing")
+    p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32", help="bf16: autocast as trainer.precision=bf16-mixed")
+    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    p.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: OMP_NUM_THREADS or all cores)")
+    p.add_argument("--override", action="append", default=[], help="Hydra override, e.g. model.mpi_decoder.plane_chunk=8")
+    p.add_argument("--parts", default="train,inference,data", help="any of train, inference, data")
+    p.add_argument("--data-batches", type=int, default=10, help="timed batches of the data benchmark")
+    p.add_argument("--matmul-size", type=int, default=None, help="side of the reference matmul (CPU 2048, GPU 8192)")
+    p.add_argument("--memory-limit-gb", type=float, default=None, help="address-space limit; a config over it reports an error")
+    p.add_argument("--no-profile", action="store_true", help="skip the per-stage profile")
+    p.add_argument("--no-flops", action="store_true", help="skip the FLOP count")
+    p.add_argument("--json", type=Path, default=None, help="also write the JSON report here")
+    return p.parse_args(argv)
+
+
+def run_config(bc: BenchConfig, args, device: torch.device) -> dict:
+    """All requested parts for one config; an out-of-memory error is reported, not raised."""
+    cfg = compose_config(bc, args.override)
+    parts = set(args.parts.split(","))
+    result = {}
+    try:
+        if "train" in parts:
+            result["train"] = bench_training(cfg, bc, args, device)
+        if "inference" in parts:
+            result["inference"] = bench_inference(cfg, bc, args, device)
+    except (MemoryError, torch.OutOfMemoryError, RuntimeError) as error:
+        if "memory" not in str(error).lower() and not isinstance(error, MemoryError):
+            raise
+        result["error"] = f"out of memory: {str(error).splitlines()[0][:200]}"
+    if "data" in parts:
+        result["data"] = bench_data(cfg, args.data_batches)
+    return result
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    configs = [BenchConfig.parse(c) for c in args.configs.split(",") if c]
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    if args.memory_limit_gb:
+        limit = int(args.memory_limit_gb * 2**30)
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    device = torch.device(args.device)
+    dtype = torch.bfloat16 if args.precision == "bf16" else torch.float32
+    report = {
+        "command": " ".join(["python -m mononerf.bench", *(argv if argv is not None else sys.argv[1:])]),
+        "machine": machine(device),
+        "precision": args.precision,
+        "matmul_flop_per_s": matmul_flops_per_s(device, dtype, args.matmul_size or (8192 if device.type == "cuda" else 2048)),
+        "configs": {},
+    }
+    for bc in configs:
+        report["configs"][str(bc)] = result = run_config(bc, args, device)
+        if "achieved_flop_per_s" in result.get("train", {}):
+            result["train"]["flop_ratio_to_matmul"] = round(result["train"]["achieved_flop_per_s"] / report["matmul_flop_per_s"], 3)
+    report["loadavg_end"] = [round(v, 2) for v in os.getloadavg()]
+    text = json.dumps(report, indent=1)
+    print(text)
+    print(table(report), file=sys.stderr)
+    if args.json:
+        args.json.write_text(text + "\n")
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,80 @@
+"""The optimised decoder, renderer and loss paths against straightforward references (float64)."""
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from mononerf.models.layers import upsample, upsample_conv3x3
+from mononerf.models.mpi_decoder import MPIDecoder, PlaneConditionedConv
+
+ENCODER_CHANNELS = [16, 24, 40, 96, 320]
+
+
+def _reference_conv(layer: PlaneConditionedConv, x, shared, pe) -> torch.Tensor:
+    """ELU of the layer's ``nn.Conv2d`` over the explicit concatenation of its inputs."""
+    B, D, Cpe = pe.shape
+    parts = []
+    if x is not None:
+        parts.append(upsample(x) if layer.upsample else x)
+    size = parts[0].shape[-2:] if parts else shared.shape[-2:]
+    if shared is not None:
+        parts.append(shared.repeat_interleave(D, 0))
+    parts.append(pe.reshape(B * D, Cpe, 1, 1).expand(-1, -1, *size))
+    return F.elu(layer.conv(torch.cat(parts, dim=1)))
+
+
+def _reference_decode(decoder: MPIDecoder, features, disparity) -> list[torch.Tensor]:
+    """Raw head outputs (B, D, 4, h, w) per scale, layer by layer with explicit upsampling."""
+    from mononerf.models.layers import positional_encoding
+
+    B, D = disparity.shape
+    pe = positional_encoding(disparity, decoder.pe_freqs)
+    no_pe = pe[..., :0]
+    x, raw = None, []
+    for k, i in enumerate(range(4, -1, -1)):
+        x = _reference_conv(decoder.up0[k], x, features[4] if i == 4 else None, pe if i == 4 else no_pe)
+        x = _reference_conv(decoder.up1[k], x, features[i - 1] if i > 0 else None, pe if i > 0 else no_pe)
+        if i < decoder.num_scales:
+            raw.insert(0, decoder.heads[i](x).view(B, D, 4, *x.shape[-2:]))
+    return raw
+
+
+@pytest.mark.parametrize("size", [(1, 1), (2, 3), (5, 4)])
+def test_upsample_conv_equals_conv_of_upsampled(size):
+    torch.manual_seed(0)
+    x = torch.randn(2, 3, *size, dtype=torch.float64)
+    weight = torch.randn(5, 3, 3, 3, dtype=torch.float64)
+    reference = F.conv2d(F.pad(upsample(x), (1, 1, 1, 1), mode="reflect"), weight)
+    assert torch.allclose(upsample_conv3x3(x, weight), reference, atol=1e-12)
+
+
+def _features(batch: int, height: int, width: int) -> list[torch.Tensor]:
+    return [
+        torch.randn(batch, c, height // 2 ** (s + 1), width // 2 ** (s + 1), dtype=torch.float64, requires_grad=True)
+        for s, c in enumerate(ENCODER_CHANNELS)
+    ]
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"channels_last": True}, {"plane_chunk": 2}, {"plane_chunk": 2, "checkpoint": True}, {"plane_chunk": 3, "channels_last": True, "checkpoint": True}],
+)
+def test_decoder_matches_reference_values_and_gradients(options):
+    torch.manual_seed(0)
+    decoder = MPIDecoder(ENCODER_CHANNELS, channels=(4, 6, 8, 10, 12), num_scales=4, **options).double()
+    features = _features(2, 64, 96)
+    disparity = torch.sort(torch.rand(2, 5, dtype=torch.float64) * 5, dim=1, descending=True).values
+    mpis = decoder(features, disparity)
+    reference = _reference_decode(decoder, features, disparity)
+    grads_out = [torch.randn_like(r) for r in reference]
+    outputs = []
+    for mpi, ref in zip(mpis, reference):
+        assert torch.allclose(mpi.rgb, torch.sigmoid(ref[:, :, :3]), atol=1e-10)
+        assert torch.allclose(mpi.sigma, F.softplus(ref[:, :, 3:]), atol=1e-10)
+        outputs.append(torch.cat([mpi.rgb, mpi.sigma], dim=2))
+    params = [*features, *decoder.parameters()]
+    got = torch.autograd.grad(outputs, params, grads_out)
+    expected_outputs = [torch.cat([torch.sigmoid(r[:, :, :3]), F.softplus(r[:, :, 3:])], dim=2) for r in reference]
+    expected = torch.autograd.grad(expected_outputs, params, grads_out)
+    for g, e in zip(got, expected):
+        assert torch.allclose(g, e, atol=1e-9)
