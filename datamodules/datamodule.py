@@ -14,6 +14,11 @@ seeded ``val_fraction`` of the usable training sequences is held out. ScanNet us
 list per split from ``split_files`` or, for splits without a file, a seeded split of the other
 scene folders by ``val_fraction`` / ``test_fraction``. NYU is test-only (``split_files.test`` =
 ``splits.mat``).
+
+A clip with an unreadable frame is replaced by the next readable one in the train and val loaders
+(``DataWarning``); the test loader stops with ``FrameReadError``, so that an evaluation never
+silently changes its sample set. The training order is a function of ``seed`` and the epoch, and
+a run resumed from a mid-epoch checkpoint continues with the batches it had not seen.
 """
 
 import copy
@@ -30,6 +35,7 @@ from datamodules import nyu, re10k, scannet
 from datamodules.clips import Clip, depth_frames, listed_pairs, nvs_pairs, pose_clips, training_clips
 from datamodules.dataset import ClipDataset, collate_samples
 from datamodules.errors import DataWarning
+from datamodules.loaders import EpochShuffleSampler, ResumableLoader
 from datamodules.sequence import Sequence, SplitReport
 from datamodules.splits import split_by_fraction, subset
 from datamodules.transforms import DEPTH_SIZES, RESIZE_MODES
@@ -220,8 +226,26 @@ class VideoDataModule(L.LightningDataModule):
         report.sequences, report.frames, report.samples = used, sum(map(len, sequences)), len(clips)
         self.reports[role] = report
         if not clips and role != "val":
-            raise ValueError(f"no {self.tasks[role]} samples for the {role} loader.\n{self.summary()}")
-        return ClipDataset(sequences, clips, self.image_size, hp.resize, hp.depth_size, hp.load_depth)
+            hint = self._span_hint(self.tasks[role], sequences)
+            raise ValueError(f"no {self.tasks[role]} samples for the {role} loader{hint}.\n{self.summary()}")
+        skip = role != "test"
+        return ClipDataset(sequences, clips, self.image_size, hp.resize, hp.depth_size, hp.load_depth, skip)
+
+    def _span_hint(self, task: str, sequences: list[Sequence]) -> str:
+        """Why no sequence holds a ``task`` sample, when their length is the reason ("" otherwise)."""
+        hp = self.hparams
+        spans = {
+            "train": ((hp.clip_length - 1) * hp.interval + 1, f"clip_length={hp.clip_length}, interval={hp.interval}"),
+            "pose": (hp.pose_clip_length, f"pose_clip_length={hp.pose_clip_length}"),
+            "nvs": (hp.nvs_gap + 1, f"nvs_gap={hp.nvs_gap}"),
+        }
+        if task not in spans or not sequences or (task == "nvs" and hp.nvs_pair_list):
+            return ""
+        (span, keys), longest = spans[task], max(map(len, sequences))
+        if longest >= span:
+            return ""
+        count = len(sequences)
+        return f": a sample spans {span} listed frames (data {keys}), the longest of {count} sequences has {longest}"
 
     # ---------------------------------------------------------------- lightning
     def setup(self, stage: str | None = None) -> None:
@@ -241,19 +265,22 @@ class VideoDataModule(L.LightningDataModule):
         return "\n".join(lines)
 
     def _loader(self, role: str, batch_size: int, shuffle: bool) -> DataLoader:
+        """Loader of ``role``; shuffled ones resume mid-epoch. Every loader has its own generator,
+        so creating its iterator never draws from the global RNG."""
         if role not in self.datasets:
             self.setup({"train": "fit", "val": "validate", "test": "test"}[role])
-        workers = self.hparams.num_workers
-        return DataLoader(
-            self.datasets[role],
+        dataset, workers, seed = self.datasets[role], self.hparams.num_workers, self.hparams.seed
+        options = dict(
             batch_size=batch_size,
-            shuffle=shuffle,
             num_workers=workers,
             collate_fn=collate_samples,
             pin_memory=torch.cuda.is_available(),
             persistent_workers=workers > 0,
-            generator=torch.Generator().manual_seed(self.hparams.seed) if shuffle else None,
+            generator=torch.Generator().manual_seed(seed),
         )
+        if shuffle:
+            return ResumableLoader(dataset, sampler=EpochShuffleSampler(dataset, seed), **options)
+        return DataLoader(dataset, **options)
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train", self.hparams.batch_size, shuffle=True)

@@ -1,5 +1,6 @@
 """``ClipDataset``: clips of indexed sequences as sample dicts (docs/conventions.md)."""
 
+import warnings
 from collections.abc import Sequence as SequenceOf
 
 import numpy as np
@@ -7,8 +8,11 @@ import torch
 from torch.utils.data import Dataset
 
 from datamodules.clips import Clip
+from datamodules.errors import DataWarning, FrameReadError
 from datamodules.sequence import Sequence
 from datamodules.transforms import DEPTH_SIZES, RESIZE_MODES, crop_box, fit_depth, fit_image, pixel_intrinsics
+
+DEPTH_ASPECT_TOLERANCE = 0.02  # ScanNet: depth 640x480 for colour 1296x968, 0.4% apart
 
 
 class ClipDataset(Dataset):
@@ -19,6 +23,11 @@ class ClipDataset(Dataset):
     ``sequence`` str; ``frame_ids`` list[str]; ``source_index`` int; and, when ``load_depth``
     and every frame of the clip has GT depth, ``depth`` (N, 1, h, w) float32 metres (0 =
     invalid) at (H, W) for ``depth_size="working"`` or at the GT file resolution for "native".
+
+    A frame that cannot be read (corrupt, truncated or missing image; depth map that is not 16-bit,
+    or whose aspect ratio differs from its colour frame's) raises ``FrameReadError`` naming the
+    file; with ``skip_unreadable`` the next readable clip is returned instead, with a
+    ``DataWarning``, and ``FrameReadError`` is raised only when no clip can be read.
     """
 
     def __init__(
@@ -29,6 +38,7 @@ class ClipDataset(Dataset):
         resize: str = "squash",
         depth_size: str = "working",
         load_depth: bool = True,
+        skip_unreadable: bool = False,
     ):
         if resize not in RESIZE_MODES:
             raise ValueError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
@@ -40,17 +50,32 @@ class ClipDataset(Dataset):
         self.resize = resize
         self.depth_size = depth_size
         self.load_depth = load_depth
+        self.skip_unreadable = skip_unreadable
 
     def __len__(self) -> int:
         return len(self.clips)
 
     def __getitem__(self, index: int) -> dict:
-        clip = self.clips[index]
+        if not -len(self.clips) <= index < len(self.clips):
+            raise IndexError(f"clip index {index} out of range for {len(self.clips)} clips")
+        if not self.skip_unreadable:
+            return self._sample(self.clips[index])
+        for offset in range(len(self.clips)):
+            clip = self.clips[(index + offset) % len(self.clips)]
+            try:
+                return self._sample(clip)
+            except FrameReadError as err:
+                name = self.sequences[clip.sequence].name
+                warnings.warn(f"{err}; skipping a clip of {name}", DataWarning, stacklevel=2)
+        raise FrameReadError(f"none of the {len(self.clips)} clips could be read (see the warnings above)")
+
+    def _sample(self, clip: Clip) -> dict:
         sequence = self.sequences[clip.sequence]
         frames = list(clip.frames)
-        images, intrinsics = [], []
+        images, intrinsics, sizes = [], [], []
         for frame in frames:
             rgb = sequence.read_image(frame)
+            sizes.append(rgb.shape[:2])
             box = crop_box(*rgb.shape[:2], self.image_size, self.resize)
             images.append(fit_image(rgb, box, self.image_size))
             intrinsics.append(
@@ -66,13 +91,20 @@ class ClipDataset(Dataset):
             "source_index": clip.source_index,
         }
         if self.load_depth and sequence.has_depth[frames].all():
-            sample["depth"] = torch.stack(
-                [
-                    fit_depth(sequence.read_depth(frame), self.image_size, self.resize, self.depth_size)
-                    for frame in frames
-                ]
-            )
+            sample["depth"] = self._depths(sequence, frames, sizes)
         return sample
+
+    def _depths(self, sequence: Sequence, frames: list[int], image_sizes: list[tuple[int, int]]):
+        """(N, 1, h, w) GT depth of a clip's frames. Each map must have its colour frame's aspect
+        ratio (to ``DEPTH_ASPECT_TOLERANCE``); kept at native size, the maps of a clip must agree."""
+        maps = [sequence.read_depth(frame) for frame in frames]
+        for frame, depth, (height, width) in zip(frames, maps, image_sizes):
+            name, (h, w) = sequence.depth_file(frame), depth.shape
+            if abs(w * height / (h * width) - 1.0) > DEPTH_ASPECT_TOLERANCE:
+                raise FrameReadError(f"{name}: depth map {h}x{w} does not match its {height}x{width} frame's aspect")
+            if self.depth_size == "native" and depth.shape != maps[0].shape:
+                raise FrameReadError(f"{name}: depth map {h}x{w} differs in size from the first of its clip")
+        return torch.stack([fit_depth(depth, self.image_size, self.resize, self.depth_size) for depth in maps])
 
 
 def collate_samples(samples: list[dict]) -> dict:

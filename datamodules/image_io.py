@@ -7,6 +7,21 @@ import numpy as np
 
 from datamodules.errors import FrameReadError
 
+JPEG_START, JPEG_END = b"\xff\xd8", b"\xff\xd9"
+
+
+def _check_jpeg_complete(path: str | Path) -> None:
+    """Raise ``FrameReadError`` for a JPEG cut short: OpenCV decodes those without an error,
+    filling the missing part with grey. A complete JPEG ends with the end-of-image marker
+    (trailing zero padding allowed)."""
+    with open(path, "rb") as f:
+        if f.read(2) != JPEG_START:
+            return
+        f.seek(max(f.seek(0, 2) - 64, 0))
+        tail = f.read().rstrip(b"\0")
+    if not tail.endswith(JPEG_END):
+        raise FrameReadError(f"{path}: truncated JPEG (no end-of-image marker)")
+
 
 def _imread(path: str | Path, flags: int) -> np.ndarray:
     try:
@@ -15,6 +30,7 @@ def _imread(path: str | Path, flags: int) -> np.ndarray:
         raise FrameReadError(f"cannot decode {path}: {err}") from None
     if array is None:
         raise FrameReadError(f"cannot read {path}: missing, unreadable or not an image")
+    _check_jpeg_complete(path)
     return array
 
 

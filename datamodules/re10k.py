@@ -9,8 +9,10 @@ Layout (every root configurable)::
 Camera file: line 1 is the video URL; every further line is
 ``timestamp_us fx fy cx cy 0 0`` followed by the 12 numbers of the row-major 3×4
 world-to-camera matrix (OpenCV axes); fx, cx are normalised by the image width, fy, cy by the
-height. Malformed camera files raise ``DatasetFormatError`` naming the file and line; listed
-frames missing on disk are skipped with one ``DataWarning`` per sequence.
+height. ``parse_camera_file`` raises ``DatasetFormatError`` naming the file and line of a
+malformed camera file; ``load_sequence`` then skips the sequence with a ``DataWarning`` quoting it.
+Frames with an unusable camera (non-positive focal length, non-rigid pose) and listed frames
+missing on disk are dropped with one ``DataWarning`` per sequence and reason.
 """
 
 import json
@@ -21,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from datamodules.errors import DataWarning, format_error
-from datamodules.sequence import FileSequence, SplitReport
+from datamodules.errors import DatasetFormatError, DataWarning, format_error
+from datamodules.sequence import FileSequence, SplitReport, keep_valid_cameras
 
 FIELDS_PER_LINE = 19
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg")
@@ -32,12 +34,14 @@ DEPTH_UNITS = 1000.0  # GT depth files hold millimetres
 @dataclass(frozen=True)
 class CameraFile:
     """Parsed camera file: ``timestamps_us`` (F,) int64, ``intrinsics`` (F, 4) float64
-    normalised (fx, fy, cx, cy), ``w2c`` (F, 3, 4) float64 world-to-camera."""
+    normalised (fx, fy, cx, cy), ``w2c`` (F, 3, 4) float64 world-to-camera, ``lines`` (F,) the
+    1-based line number of each camera in the file."""
 
     url: str
     timestamps_us: np.ndarray
     intrinsics: np.ndarray
     w2c: np.ndarray
+    lines: np.ndarray
 
 
 def parse_camera_file(path: str | Path) -> CameraFile:
@@ -51,7 +55,7 @@ def parse_camera_file(path: str | Path) -> CameraFile:
         raise format_error(path, 1, "line 1 must hold the video URL")
     if len(lines[0].split()) == FIELDS_PER_LINE:
         raise format_error(path, 1, "line 1 must hold the video URL, found a camera line")
-    timestamps, rows = [], []
+    timestamps, rows, numbers = [], [], []
     for lineno, text in enumerate(lines[1:], start=2):
         fields = text.split()
         if not fields:
@@ -69,6 +73,7 @@ def parse_camera_file(path: str | Path) -> CameraFile:
             raise format_error(path, lineno, f"timestamp {timestamp} does not increase")
         timestamps.append(timestamp)
         rows.append(values)
+        numbers.append(lineno)
     if not rows:
         raise format_error(path, None, "no camera lines")
     table = np.array(rows, dtype=np.float64)
@@ -77,6 +82,7 @@ def parse_camera_file(path: str | Path) -> CameraFile:
         timestamps_us=np.array(timestamps, dtype=np.int64),
         intrinsics=table[:, :4],
         w2c=table[:, 6:].reshape(-1, 3, 4),
+        lines=np.array(numbers, dtype=np.int64),
     )
 
 
@@ -167,8 +173,15 @@ def _files_by_stem(folder: Path, extensions: tuple[str, ...]) -> dict[str, str]:
 
 
 def load_sequence(layout: Re10kLayout, split: str, name: str, report: SplitReport) -> FileSequence | None:
-    """Index one sequence; None (recorded in ``report``) when none of its frames is on disk."""
-    cameras = parse_camera_file(layout.cameras_root / split / f"{name}.txt")
+    """Index one sequence; None (recorded in ``report``) when its camera file is malformed or
+    none of its frames with a usable camera is on disk."""
+    camera_path = layout.cameras_root / split / f"{name}.txt"
+    try:
+        cameras = parse_camera_file(camera_path)
+    except DatasetFormatError as err:
+        warnings.warn(f"RealEstate10K: skipping sequence {split}/{name}: {err}", DataWarning, stacklevel=2)
+        report.skipped_sequences["with a malformed camera file"] += 1
+        return None
     frame_dir = layout.frames_root / split / name
     if not frame_dir.is_dir():
         report.skipped_sequences["without a frames folder"] += 1
@@ -176,18 +189,22 @@ def load_sequence(layout: Re10kLayout, split: str, name: str, report: SplitRepor
     images = _files_by_stem(frame_dir, IMAGE_EXTENSIONS)
     depths = _files_by_stem(layout.depth_root / split / name, (".png",))
     listed = [str(ts) for ts in cameras.timestamps_us]
-    keep = [i for i, frame_id in enumerate(listed) if frame_id in images]
-    missing = len(listed) - len(keep)
+    c2w = w2c_to_c2w(cameras.w2c)
+    lines = [f"line {n}" for n in cameras.lines]
+    usable = keep_valid_cameras(f"RealEstate10K {camera_path}", lines, cameras.intrinsics, c2w, report)
+    candidates = np.flatnonzero(usable)
+    keep = [i for i in candidates if listed[i] in images]
+    missing = len(candidates) - len(keep)
     if missing:
         warnings.warn(
-            f"RealEstate10K {split}/{name}: {missing} of {len(listed)} listed frames are not in "
+            f"RealEstate10K {split}/{name}: {missing} of {len(candidates)} listed frames are not in "
             f"{frame_dir}; skipping them",
             DataWarning,
             stacklevel=2,
         )
         report.skipped_frames["listed but missing on disk"] += missing
     if not keep:
-        report.skipped_sequences["without any listed frame on disk"] += 1
+        report.skipped_sequences["without a usable frame on disk"] += 1
         return None
     frame_ids = [listed[i] for i in keep]
     return FileSequence(
@@ -195,7 +212,7 @@ def load_sequence(layout: Re10kLayout, split: str, name: str, report: SplitRepor
         frame_ids=frame_ids,
         timestamps=cameras.timestamps_us[keep].astype(np.float64) / 1e6,
         intrinsics=cameras.intrinsics[keep],
-        c2w=w2c_to_c2w(cameras.w2c[keep]),
+        c2w=c2w[keep],
         image_paths=[images[frame_id] for frame_id in frame_ids],
         depth_paths=[depths.get(frame_id) for frame_id in frame_ids],
         depth_units=DEPTH_UNITS,

@@ -9,10 +9,11 @@ Layout of a scene folder ``<root>/<scene>/``::
 
 Any folder of the root with ``color/`` and ``pose/`` is a scene; other folders are ignored.
 Frames are sorted by their index; files not named ``<int>.<ext>`` are ignored. Frames without a
-pose file, or whose pose holds inf/NaN (tracking failures), are dropped with one
-``DataWarning`` per scene. GT depth is assumed registered to the colour frame with the same field
-of view (true of SensReader exports), so it is cropped and resized like the colour frame.
-Timestamps are ``i / fps``.
+pose file, with a malformed one, or whose pose holds inf/NaN (tracking failures) or is not rigid
+are dropped with one ``DataWarning`` per scene and reason; a scene whose intrinsics are malformed
+or non-positive, or whose first frame cannot be read, is skipped with a ``DataWarning``. GT depth
+is assumed registered to the colour frame with the same field of view (true of SensReader
+exports), so it is cropped and resized like the colour frame. Timestamps are ``i / fps``.
 """
 
 import warnings
@@ -20,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from datamodules.errors import DataWarning, format_error
+from datamodules.errors import DatasetFormatError, DataWarning, FrameReadError, format_error
 from datamodules.image_io import read_rgb
-from datamodules.sequence import FileSequence, SplitReport
+from datamodules.sequence import FileSequence, SplitReport, keep_valid_cameras, warn_dropped
 
 COLOR_EXTENSIONS = (".jpg", ".jpeg", ".png")
 
@@ -64,46 +65,67 @@ def _indexed_files(folder: Path, extensions: tuple[str, ...]) -> dict[int, Path]
     return files
 
 
+def _read_poses(scene_dir: Path, indices: list[int], report: SplitReport) -> tuple[list[int], list[np.ndarray]]:
+    """The frames of ``indices`` with a readable 4×4 pose file, and their poses."""
+    where = f"ScanNet scene {scene_dir}"
+    kept, poses, dropped = [], [], {"without a pose file": [], "with a malformed pose file": []}
+    for index in indices:
+        pose_path = scene_dir / "pose" / f"{index}.txt"
+        if not pose_path.is_file():
+            dropped["without a pose file"].append(f"pose/{index}.txt")
+            continue
+        try:
+            poses.append(read_matrix(pose_path))
+        except DatasetFormatError:
+            dropped["with a malformed pose file"].append(f"pose/{index}.txt")
+            continue
+        kept.append(index)
+    for reason, files in dropped.items():
+        if files:
+            warn_dropped(where, reason, files, report)
+    return kept, poses
+
+
+def _normalised_intrinsics(scene_dir: Path, first_frame: Path) -> np.ndarray:
+    """(fx/W, fy/H, cx/W, cy/H) of the scene's colour camera; raises ``DatasetFormatError``
+    (malformed or non-positive focal lengths) or ``FrameReadError`` (first frame unreadable)."""
+    path = scene_dir / "intrinsic" / "intrinsic_color.txt"
+    K = read_matrix(path, ((4, 4), (3, 3)))[:3, :3]
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise format_error(path, None, f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
+    height, width = read_rgb(first_frame).shape[:2]
+    return np.array([K[0, 0] / width, K[1, 1] / height, K[0, 2] / width, K[1, 2] / height])
+
+
 def load_scene(
     scene_dir: str | Path, report: SplitReport, depth_units: float = 1000.0, fps: float = 30.0
 ) -> FileSequence | None:
-    """Index one scene folder; None (recorded in ``report``) when no frame has a valid pose."""
+    """Index one scene folder; None (recorded in ``report``) when no frame has a valid pose or
+    the scene's camera cannot be read."""
     scene_dir = Path(scene_dir)
     colors = _indexed_files(scene_dir / "color", COLOR_EXTENSIONS)
     depths = _indexed_files(scene_dir / "depth", (".png",))
-    indices, poses, dropped = [], [], {"without a pose file": [], "with a non-finite pose": []}
-    for index in sorted(colors):
-        pose_path = scene_dir / "pose" / f"{index}.txt"
-        if not pose_path.is_file():
-            dropped["without a pose file"].append(index)
-            continue
-        pose = read_matrix(pose_path)
-        if not np.all(np.isfinite(pose)):
-            dropped["with a non-finite pose"].append(index)
-            continue
-        indices.append(index)
-        poses.append(pose)
-    for reason, frames in dropped.items():
-        if frames:
-            shown = ", ".join(map(str, frames[:5])) + (", ..." if len(frames) > 5 else "")
-            warnings.warn(
-                f"ScanNet scene {scene_dir.name}: dropping {len(frames)} frames {reason} ({shown})",
-                DataWarning,
-                stacklevel=2,
-            )
-            report.skipped_frames[reason] += len(frames)
+    indices, poses = _read_poses(scene_dir, sorted(colors), report)
+    if indices:
+        labels = [f"pose/{index}.txt" for index in indices]
+        c2w = np.stack(poses)
+        keep = keep_valid_cameras(f"ScanNet scene {scene_dir}", labels, None, c2w, report)
+        indices, c2w = [i for i, k in zip(indices, keep) if k], c2w[keep]
     if not indices:
         report.skipped_sequences["without a frame with a valid pose"] += 1
         return None
-    K = read_matrix(scene_dir / "intrinsic" / "intrinsic_color.txt", ((4, 4), (3, 3)))[:3, :3]
-    height, width = read_rgb(colors[indices[0]]).shape[:2]
-    normalised = np.array([K[0, 0] / width, K[1, 1] / height, K[0, 2] / width, K[1, 2] / height])
+    try:
+        normalised = _normalised_intrinsics(scene_dir, colors[indices[0]])
+    except (DatasetFormatError, FrameReadError) as err:
+        warnings.warn(f"ScanNet: skipping scene {scene_dir.name}: {err}", DataWarning, stacklevel=2)
+        report.skipped_sequences["with an unreadable camera or first frame"] += 1
+        return None
     return FileSequence(
         name=scene_dir.name,
         frame_ids=[str(index) for index in indices],
         timestamps=np.array(indices, dtype=np.float64) / fps,
         intrinsics=np.tile(normalised, (len(indices), 1)),
-        c2w=np.stack(poses),
+        c2w=c2w,
         image_paths=[str(colors[index]) for index in indices],
         depth_paths=[str(depths[index]) if index in depths else None for index in indices],
         depth_units=depth_units,

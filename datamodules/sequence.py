@@ -1,9 +1,10 @@
 """In-memory index of one video: per-frame cameras and where to read each frame.
 
 Every dataset reader produces ``Sequence`` objects; the clip samplers and ``ClipDataset``
-only see this interface.
+only see this interface. ``keep_valid_cameras`` drops frames whose camera cannot be used.
 """
 
+import warnings
 from abc import ABC, abstractmethod
 from collections import Counter
 from dataclasses import dataclass, field
@@ -11,7 +12,10 @@ from functools import cached_property
 
 import numpy as np
 
+from datamodules.errors import DataWarning
 from datamodules.image_io import read_depth, read_rgb
+
+RIGID_TOLERANCE = 1e-3  # max |RᵀR − I| and |bottom row − (0, 0, 0, 1)| of a usable pose
 
 
 @dataclass
@@ -57,6 +61,10 @@ class Sequence(ABC):
     def read_depth(self, index: int) -> np.ndarray:
         """GT depth of frame ``index`` as (h, w) float32 metres, 0 = invalid."""
 
+    def depth_file(self, index: int) -> str:
+        """Where the GT depth of frame ``index`` is read from, for messages."""
+        return f"{self.name}/{self.frame_ids[index]}"
+
 
 @dataclass(kw_only=True)
 class FileSequence(Sequence):
@@ -90,6 +98,9 @@ class FileSequence(Sequence):
             raise KeyError(f"sequence {self.name}: frame {self.frame_ids[index]} has no GT depth")
         return read_depth(path, self.depth_units)
 
+    def depth_file(self, index: int) -> str:
+        return str(self.depth_paths[index])
+
 
 @dataclass
 class SplitReport:
@@ -110,3 +121,44 @@ class SplitReport:
                 reasons = ", ".join(f"{count} {reason}" for reason, count in sorted(counter.items()))
                 parts.append(f"skipped {label}: {reasons}")
         return "; ".join(parts + self.notes)
+
+
+def camera_problems(intrinsics: np.ndarray | None, c2w: np.ndarray) -> dict[str, np.ndarray]:
+    """(F,) masks of unusable cameras by reason, for (F, 4) normalised intrinsics (None: not
+    checked) and (F, 4, 4) c2w.
+
+    A pose is rigid when its rotation is orthonormal with determinant +1 and its bottom row is
+    (0, 0, 0, 1), both to ``RIGID_TOLERANCE``.
+    """
+    finite = np.isfinite(c2w).all(axis=(1, 2))
+    pose = np.where(finite[:, None, None], c2w, np.eye(4))
+    rot = pose[:, :3, :3]
+    with np.errstate(all="ignore"):  # huge entries overflow to inf and fail the checks
+        orthonormal = np.abs(rot @ np.swapaxes(rot, 1, 2) - np.eye(3)).max(axis=(1, 2)) <= RIGID_TOLERANCE
+        bottom = np.abs(pose[:, 3] - (0.0, 0.0, 0.0, 1.0)).max(axis=1) <= RIGID_TOLERANCE
+        rigid = orthonormal & bottom & (np.linalg.det(rot) > 0)
+    problems = {"with a non-finite pose": ~finite, "with a non-rigid pose": finite & ~rigid}
+    if intrinsics is not None:
+        problems["with a non-positive focal length"] = ~(intrinsics[:, :2] > 0).all(axis=1)
+    return problems
+
+
+def warn_dropped(where: str, reason: str, labels: list[str], report: SplitReport) -> None:
+    """One ``DataWarning`` "<where>: dropping N frames <reason> (<first labels>)", counted in ``report``."""
+    shown = ", ".join(labels[:5]) + (", ..." if len(labels) > 5 else "")
+    warnings.warn(f"{where}: dropping {len(labels)} frames {reason} ({shown})", DataWarning, stacklevel=3)
+    report.skipped_frames[reason] += len(labels)
+
+
+def keep_valid_cameras(
+    where: str, labels: list[str], intrinsics: np.ndarray | None, c2w: np.ndarray, report: SplitReport
+) -> np.ndarray:
+    """(F,) bool mask of the frames with a usable camera; the others are reported by reason,
+    ``labels`` naming each frame's line or file."""
+    keep = np.ones(len(labels), dtype=bool)
+    for reason, bad in camera_problems(intrinsics, c2w).items():
+        bad &= keep
+        if bad.any():
+            warn_dropped(where, reason, [labels[i] for i in np.flatnonzero(bad)], report)
+            keep &= ~bad
+    return keep

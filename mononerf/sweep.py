@@ -3,14 +3,13 @@
 After training and evaluation, ``done.json`` (metrics, seed, eval tasks, data root, overrides) is
 written atomically to the run folder; a job that raises writes ``failed.json`` (the traceback)
 instead. With ``ckpt_path=last`` (the sweep configs' default), a folder holding ``done.json`` and
-``eval/<task>/results.json`` for every task of ``eval_tasks`` is not trained again: its stored
+``eval/<task>/results.json`` for every task of ``eval_tasks``, trained as long as the
+config asks (``max_steps``, ``max_epochs``, ``limit_train_batches``), is not trained again: its stored
 metrics are returned. Otherwise ``train.py`` resumes from the folder's ``last.ckpt``.
 """
 
 import json
 import logging
-import os
-import tempfile
 import traceback
 from datetime import datetime, timezone
 from pathlib import Path
@@ -18,6 +17,8 @@ from typing import Callable, Optional
 
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
+
+from mononerf.files import write_atomic
 
 DONE = "done.json"
 FAILED = "failed.json"
@@ -32,16 +33,7 @@ def results_path(run_dir: Path, task: str) -> Path:
 
 def write_json(path: Path, payload: dict) -> None:
     """Write ``payload`` to ``path`` atomically (temporary file in the same folder, then rename)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(payload, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, json.dumps(payload, indent=2) + "\n")
 
 
 def _record(cfg: DictConfig) -> dict:
@@ -50,9 +42,15 @@ def _record(cfg: DictConfig) -> dict:
         "seed": cfg.get("seed"),
         "eval_tasks": list(cfg.get("eval_tasks") or []),
         "data_root": str(cfg.data.root),
+        "training": _training_length(cfg),
         "overrides": overrides,
         "time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }
+
+
+def _training_length(cfg: DictConfig) -> dict:
+    """The trainer settings that say how long a job trains; a longer run of a finished job trains on."""
+    return {key: cfg.trainer.get(key) for key in ("max_steps", "max_epochs", "limit_train_batches")}
 
 
 def finished(cfg: DictConfig) -> Optional[dict]:
@@ -71,6 +69,9 @@ def finished(cfg: DictConfig) -> Optional[dict]:
             f"{run_dir} holds a finished job on data.root={record.get('data_root')}, not {cfg.data.root}: "
             f"use another sweep_name (or run_name), or delete {done} to train again"
         )
+    if record.get("training") != _training_length(cfg):
+        log.info("%s: finished with %s, now %s; training on", run_dir, record.get("training"), _training_length(cfg))
+        return None
     missing = [task for task in cfg.get("eval_tasks") or [] if not results_path(run_dir, task).is_file()]
     if missing:
         log.info("%s: training finished but no results for %s; resuming to evaluate", run_dir, missing)

@@ -14,3 +14,7 @@ image_grid:
   _target_: mononerf.lit.callbacks.ImageGridLogger
   every_n_steps: 200
   max_items: 4
+preemption:          # SIGTERM (cluster pre-emption) saves last.ckpt before exiting
+  _target_: mononerf.lit.callbacks.PreemptionCheckpoint
+rng_state:           # checkpoints carry the RNG states: a resumed run equals an uninterrupted one
+  _target_: mononerf.lit.callbacks.RNGStateCheckpoint

@@ -1,5 +1,5 @@
 csv:
-  _target_: lightning.pytorch.loggers.CSVLogger
+  _target_: mononerf.lit.loggers.ResumableCSVLogger
   save_dir: ${paths.output_dir}
   name: csv
   version: 0      # fixed, so a resumed run appends to the same metrics.csv

@@ -12,3 +12,5 @@ log_every_n_steps: 10
 gradient_clip_val: 10.0
 num_sanity_val_steps: 0
 deterministic: false
+plugins:                 # checkpoints written to a temporary file next to the target, then renamed
+  - _target_: mononerf.lit.checkpoint_io.AtomicCheckpointIO

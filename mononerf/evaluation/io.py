@@ -18,6 +18,8 @@ import numpy as np
 import torch
 from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_matrix_to_quaternion
 
+from mononerf.files import write_atomic
+
 TIMESTAMP_TOLERANCE_S = 1e-4
 
 
@@ -140,12 +142,12 @@ def results_table(metrics: dict, baseline: dict) -> str:
 
 def write_results(out_dir: Path, metrics: dict, baseline: dict, meta: dict) -> str:
     """Write ``results.json`` (metric → value, ``baseline``, and ``meta``: task, checkpoint, dataset,
-    ``n_samples``, config) and ``results.md`` to ``out_dir``; returns the markdown table."""
+    ``n_samples``, config) and ``results.md`` to ``out_dir``, each atomically; returns the markdown table."""
     metrics, baseline, meta = plain(metrics), plain(baseline), plain(meta)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "results.json").write_text(json.dumps({**metrics, "baseline": baseline, **meta}, indent=2) + "\n")
+    write_atomic(out_dir / "results.json", json.dumps({**metrics, "baseline": baseline, **meta}, indent=2) + "\n")
     table = results_table(metrics, baseline)
     header = "\n".join(f"- {key}: {meta[key]}" for key in ("checkpoint", "predictions", "dataset", "n_samples"))
-    (out_dir / "results.md").write_text(f"# {meta['task']} evaluation\n\n{header}\n\n{table}\n")
+    write_atomic(out_dir / "results.md", f"# {meta['task']} evaluation\n\n{header}\n\n{table}\n")
     return table

@@ -9,6 +9,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from mononerf.evaluation import io
+from mononerf.files import write_atomic
 from mononerf.evaluation.base import Evaluation
 from mononerf.evaluation.depth import DepthEvaluation
 from mononerf.evaluation.nvs import NVSEvaluation
@@ -139,6 +140,6 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict:
         flat.update({f"test/{name}/{k}": v for k, v in results[name]["metrics"].items() if isinstance(v, (int, float))})
     table = summary_table(results)
     summary = Path(cfg.paths.output_dir) / "eval" / "summary.md"
-    summary.write_text(f"Held-out test split of {cfg.data.root}, checkpoint {ckpt_path}\n\n{table}\n")
+    write_atomic(summary, f"Held-out test split of {cfg.data.root}, checkpoint {ckpt_path}\n\n{table}\n")
     log.info("results on the test split (%s):\n%s", summary, table)
     return flat

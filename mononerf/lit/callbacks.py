@@ -3,7 +3,11 @@
 from pathlib import Path
 
 import lightning.pytorch as pl
+import numpy as np
 import torch
+from lightning.fabric.utilities.seed import _collect_rng_states, _set_rng_states
+from lightning.pytorch.utilities import rank_zero_info
+from lightning.pytorch.utilities.exceptions import SIGTERMException
 from torchvision.utils import save_image
 
 
@@ -40,3 +44,61 @@ class ImageGridLogger(pl.Callback):
         path = Path(trainer.default_root_dir) / "images" / f"step_{step:07d}.png"
         path.parent.mkdir(parents=True, exist_ok=True)
         save_image(grid.float().cpu(), path, nrow=5)
+
+
+class PreemptionCheckpoint(pl.Callback):
+    """On SIGTERM (cluster pre-emption, ``kill``) saves ``last.ckpt`` before the run exits, so that
+    ``ckpt_path=last`` continues from the last completed step.
+
+    Lightning turns SIGTERM into ``SIGTERMException`` between two batches; the checkpoint is written
+    only if this process completed a training step (never over a resumable ``last.ckpt`` with an
+    unrestored state).
+    """
+
+    def __init__(self):
+        self.stepped = False
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+        self.stepped = True
+
+    def on_exception(self, trainer, pl_module, exception):
+        checkpoint = trainer.checkpoint_callback
+        if not isinstance(exception, SIGTERMException) or not self.stepped or checkpoint is None:
+            return
+        path = Path(checkpoint.dirpath) / f"{checkpoint.CHECKPOINT_NAME_LAST}{checkpoint.FILE_EXTENSION}"
+        trainer.save_checkpoint(path)
+        rank_zero_info(f"SIGTERM: saved {path} at step {trainer.global_step}; resume with ckpt_path=last")
+
+
+class RNGStateCheckpoint(pl.Callback):
+    """Makes a resumed run draw the same random numbers as an uninterrupted one.
+
+    Checkpoints carry the torch (CPU and CUDA), NumPy and Python RNG states, restored when training
+    starts; validation runs on a saved copy of the state, so it does not move the training stream
+    (stratified planes, auto-masking noise) whether or not it is repeated after a resume.
+    """
+
+    def __init__(self):
+        self._loaded = None
+        self._outside_validation = None
+
+    def state_dict(self) -> dict:
+        # NumPy's key array as a tensor: checkpoints then load with torch.load(weights_only=True)
+        state = _collect_rng_states()
+        kind, keys, *rest = state["numpy"]
+        return {**state, "numpy": (kind, torch.from_numpy(keys.astype(np.int64)), *rest)}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        kind, keys, *rest = state_dict["numpy"]
+        self._loaded = {**state_dict, "numpy": (kind, np.asarray(keys, dtype=np.uint32), *rest)}
+
+    def on_train_start(self, trainer, pl_module):
+        if self._loaded is not None:
+            _set_rng_states(self._loaded)
+            self._loaded = None
+
+    def on_validation_start(self, trainer, pl_module):
+        self._outside_validation = _collect_rng_states()
+
+    def on_validation_end(self, trainer, pl_module):
+        _set_rng_states(self._outside_validation)

@@ -28,6 +28,13 @@ class MonoNeRFModule(pl.LightningModule):
         scheduler: optional partial LR scheduler config; stepped per epoch.
         calibration: enable the auto scale calibration losses.
         max_bad_steps: consecutive non-finite steps after which training stops.
+
+    A step whose loss is non-finite on any process is skipped (``training_step`` returns None on
+    every process: no backward, no update); one whose gradients are non-finite has them dropped
+    before the optimizer sees them (no update, no change to the optimizer's moments). Both count
+    as bad steps, are logged as ``train/skipped_steps`` and name the batch; ``max_bad_steps`` in a
+    row raise ``FloatingPointError``. Parameters never take a non-finite update, so the last
+    checkpoint is from before the problem.
     """
 
     def __init__(
@@ -51,11 +58,11 @@ class MonoNeRFModule(pl.LightningModule):
 
     # -- training ------------------------------------------------------------------------------
     def training_step(self, batch: dict, batch_idx: int):
+        self._batch_frames = list(zip(batch.get("sequence", []), [ids[0] for ids in batch.get("frame_ids", [])]))
         out = self.model(batch)
         terms = self.objective(batch, out)
-        if not torch.isfinite(terms["total"]):
-            return self._skip_bad_step(batch, "loss")
-        self.bad_steps = 0
+        if not self._finite_on_all_ranks(terms["total"]):
+            return self._bad_step("loss")
         B = batch["images"].shape[0]
         self.log("train/loss", terms["total"], prog_bar=True, batch_size=B)
         self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "total"}, batch_size=B)
@@ -77,26 +84,44 @@ class MonoNeRFModule(pl.LightningModule):
             "stats/rotation_deg": rotation_angle_deg(T).mean(),
         }
 
-    def _skip_bad_step(self, batch: dict, what: str):
+    def _finite_on_all_ranks(self, value: torch.Tensor) -> bool:
+        """Whether ``value`` is finite on every process, so that all of them skip the same steps."""
+        finite = bool(torch.isfinite(value))
+        return self.trainer.strategy.reduce_boolean_decision(finite, all=True) if self._trainer is not None else finite
+
+    def _bad_step(self, what: str) -> None:
+        """Count a skipped step, say which batch caused it, stop after ``max_bad_steps`` in a row."""
         self.bad_steps += 1
         self.skipped_steps += 1
-        frames = list(zip(batch.get("sequence", []), [ids[0] for ids in batch.get("frame_ids", [[]])]))
-        self.print(f"non-finite {what} at step {self.global_step}: batch {frames}; step skipped ({self.bad_steps} in a row)")
+        self.print(
+            f"non-finite {what} at step {self.global_step}: batch {self._batch_frames}; "
+            f"step skipped ({self.bad_steps} in a row, {self.skipped_steps} in all)"
+        )
         self.log("train/skipped_steps", float(self.skipped_steps))
         if self.bad_steps >= self.hparams.max_bad_steps:
+            callback = self._trainer.checkpoint_callback if self._trainer is not None else None
+            last = getattr(callback, "last_model_path", "") or "none saved yet"
             raise FloatingPointError(
-                f"{self.bad_steps} consecutive non-finite steps; stopping. The last checkpoint predates the problem."
+                f"{self.bad_steps} consecutive non-finite steps (last at step {self.global_step}, batch "
+                f"{self._batch_frames}); stopping. They applied no update, so the parameters of the last "
+                f"checkpoint ({last}) are from before the problem."
             )
-        return None
 
     def on_after_backward(self):
-        grads = [p.grad for p in self.parameters() if p.grad is not None]
-        if grads and not torch.isfinite(torch.stack([g.norm() for g in grads])).all():
-            for g in grads:
-                g.zero_()
-            self.bad_steps += 1
-            self.skipped_steps += 1
-            self.print(f"non-finite gradient at step {self.global_step}; update zeroed")
+        """Drop non-finite gradients (set to None, so the optimizer leaves parameters and moments alone).
+
+        Under 16-bit mixed precision the gradient scaler already skips steps with inf/NaN gradients
+        and lowers its scale; this check would keep it from doing so.
+        """
+        if self._trainer is not None and getattr(self.trainer.precision_plugin, "scaler", None) is not None:
+            return
+        params = [p for p in self.parameters() if p.grad is not None]
+        if params and not torch.isfinite(torch.stack([p.grad.norm() for p in params])).all():
+            for p in params:
+                p.grad = None
+            self._bad_step("gradient")
+        else:
+            self.bad_steps = 0
 
     # -- validation ----------------------------------------------------------------------------
     def validation_step(self, batch: dict, batch_idx: int):

@@ -10,7 +10,7 @@ import torch
 from datamodules.clips import Clip
 from datamodules.dataset import ClipDataset
 from datamodules.errors import DatasetFormatError, DataWarning
-from datamodules.scannet import find_scenes, load_scene
+from datamodules.scannet import find_scenes, load_scene, read_matrix
 from datamodules.sequence import SplitReport
 
 SCENE = "7scenes_redkitchen_scannet"
@@ -71,10 +71,15 @@ def test_non_finite_pose_dropped_with_warning(scene_copy):
     assert report.skipped_frames == {"with a non-finite pose": 2}
 
 
-def test_malformed_pose_names_file(scene_copy):
+def test_malformed_pose_file_dropped_naming_file(scene_copy):
     (scene_copy / "pose" / "6.txt").write_text("1 0 0\n0 1 0\n")
+    report = SplitReport("test")
+    with pytest.warns(DataWarning, match=r"dropping 1 frames with a malformed pose file \(pose/6.txt\)"):
+        sequence = load_scene(scene_copy, report)
+    assert len(sequence) == 99 and "6" not in sequence.frame_ids
+    assert report.skipped_frames == {"with a malformed pose file": 1}
     with pytest.raises(DatasetFormatError, match="6.txt"):
-        load_scene(scene_copy, SplitReport("test"))
+        read_matrix(scene_copy / "pose" / "6.txt")
 
 
 def test_colour_and_depth_resolutions_differ(tmp_path):
