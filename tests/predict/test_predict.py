@@ -1,0 +1,124 @@
+"""predict.py end to end with a tiny checkpoint: every output, frame counts and sizes, bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+import torch
+from predict_utils import predict_config, write_video
+
+from mononerf.evaluation.io import read_tum
+from mononerf.predict.errors import PredictError
+from mononerf.predict.pipeline import predict
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run(out, checkpoint, inputs, *overrides):
+    return predict(predict_config(out, f"input={inputs}", f"ckpt_path={checkpoint}", "path_frames=6", *overrides))
+
+
+def test_video_writes_every_output(tmp_path, tiny_checkpoint, scene_video):
+    summary = run(tmp_path / "out", tiny_checkpoint, scene_video, "viewer=true")
+    out = tmp_path / "out"
+    names = [f"frame{i:06d}" for i in (0, 3, 6, 9, 12, 15)]  # 30 fps -> 10 fps
+    assert summary["frames"] == 6 and summary["frame"] == 3 and summary["working_size"] == [64, 64]
+    for name in names:
+        depth = iio.imread(out / "depth" / f"{name}.png")
+        assert depth.shape == (64, 64) and depth.dtype == np.uint16
+        assert 200 <= depth.min() and depth.max() <= 20000  # millimetres of the [0.2, 20] range
+        assert iio.imread(out / "depth_preview" / f"{name}.png").shape == (64, 64, 3)
+    stamps, c2w = read_tum(out / "trajectory.txt")
+    assert torch.allclose(stamps, torch.tensor([0, 3, 6, 9, 12, 15], dtype=torch.float64) / 30)
+    assert torch.allclose(c2w[0], torch.eye(4, dtype=torch.float64), atol=1e-9)
+    assert iio.imread(out / "trajectory.png").ndim == 3
+    video = iio.imread(out / "novel_views" / "swing.mp4", plugin="FFMPEG")
+    assert video.shape == (6, 64, 64, 3)
+    sheet = iio.imread(out / "novel_views" / "swing_sheet.png")
+    assert sheet.shape == (2 * 64 + 2, 4 * 64 + 6, 3)
+    layers = sorted((out / "viewer" / "layers").glob("*.png"))
+    assert len(layers) == 4 and iio.imread(layers[0]).shape == (64, 64, 4)
+    meta = json.loads((out / "viewer" / "mpi.json").read_text())
+    assert len(meta["depths"]) == 4 and meta["depths"] == sorted(meta["depths"])
+    assert "guess from a 60 deg" in summary["intrinsics"] and summary["pose_reliable"]
+    assert 0 < summary["photometric_error"] < 1
+    written = json.loads((out / "summary.json").read_text())["files"]
+    assert len(written["depth"]) == len(written["depth_preview"]) == 6
+    assert all(Path(p).is_file() for group in written.values() for p in ([group] if isinstance(group, str) else group))
+
+
+def test_hololens_folder_with_its_camera_file(tmp_path, tiny_checkpoint, shared_data):
+    root = shared_data / "hololens_re10k"
+    folder = root / "frames" / "test" / "hololens000"
+    summary = run(tmp_path, tiny_checkpoint, folder, f"camera_file={root / 'test' / 'hololens000.txt'}",
+                  "path=trajectory", "frame=0")
+    stems = sorted((p.stem for p in folder.glob("*.png")), key=int)
+    assert summary["frames"] == 30 and summary["kind"] == "folder"
+    assert [Path(p).stem for p in summary["files"]["depth"]] == stems
+    assert len(read_tum(tmp_path / "trajectory.txt")[0]) == 30
+    assert iio.imread(tmp_path / "novel_views" / "trajectory.mp4", plugin="FFMPEG").shape == (30, 64, 64, 3)
+    assert summary["intrinsics"].startswith("camera file") and summary["pose_reliable"]
+
+
+def test_single_image_gives_depth_and_novel_views_only(tmp_path, tiny_checkpoint, shared_data):
+    image = shared_data / "hololens_re10k" / "frames" / "test" / "hololens000" / "300000.png"
+    summary = run(tmp_path, tiny_checkpoint, image, "path=zoom", "intrinsics=[495.6,495.5,269.5,169.2]")
+    assert summary["frames"] == 1 and "trajectory" not in summary["files"] and "photometric_error" not in summary
+    assert (tmp_path / "depth" / "300000.png").is_file()
+    assert iio.imread(tmp_path / "novel_views" / "zoom.mp4", plugin="FFMPEG").shape[0] == 6
+    assert summary["intrinsics"].startswith("given intrinsics: fx=495.6")
+    with pytest.raises(PredictError, match="needs a video of at least 3 frames"):
+        run(tmp_path, tiny_checkpoint, image, "finetune_steps=1")
+
+
+def test_finetuning_reports_before_and_after(tmp_path, tiny_checkpoint, scene_video):
+    before = torch.load(tiny_checkpoint, map_location="cpu", weights_only=False)["state_dict"]
+    summary = run(tmp_path, tiny_checkpoint, scene_video, "finetune_steps=2", "lr=1e-3", "max_frames=4")
+    result = summary["finetune"]
+    assert result["steps"] == 2 and np.isfinite(result["loss_last"])
+    assert result["photometric_error_before"] != result["photometric_error_after"]
+    after = torch.load(tiny_checkpoint, map_location="cpu", weights_only=False)["state_dict"]
+    assert all(torch.equal(before[k], after[k]) for k in before)  # the checkpoint file is left alone
+
+
+def test_static_video_flags_the_pose(tmp_path, tiny_checkpoint, scene_frames):
+    video = write_video(tmp_path / "still.mp4", [scene_frames[0]] * 9)
+    summary = run(tmp_path / "out", tiny_checkpoint, video)
+    assert summary["pose_reliable"] is False and "barely change" in summary["pose_warning"]
+    assert (tmp_path / "out" / "trajectory.txt").is_file()
+
+
+def test_bad_input_raises_one_line(tmp_path, tiny_checkpoint, scene_frames, scene_video):
+    short = write_video(tmp_path / "short.mp4", scene_frames[:4])  # 4 frames at 30 fps -> 2 at 10 fps
+    checkpoint = torch.load(tiny_checkpoint, map_location="cpu", weights_only=False)
+    checkpoint["hyper_parameters"]["net"]["depth_encoder"] = {"width": 1.0}
+    torch.save(checkpoint, tmp_path / "wider.ckpt")
+    (tmp_path / "junk.ckpt").write_bytes(b"junk")
+    cases = [
+        ((short,), "needs at least 3"),
+        ((scene_video, "intrinsics=[1,2,3]"), "expected four numbers"),
+        ((scene_video, "frame=6"), r"frame=6: must be in 0\.\.5"),
+        ((scene_video, "path=orbit"), "path=orbit"),
+    ]
+    for (inputs, *overrides), problem in cases:
+        with pytest.raises(PredictError, match=problem):
+            run(tmp_path, tiny_checkpoint, inputs, *overrides)
+    for checkpoint, problem in ((tmp_path / "wider.ckpt", "incompatible"), (tmp_path / "junk.ckpt", "not a readable")):
+        with pytest.raises(PredictError, match=problem) as info:
+            run(tmp_path, checkpoint, scene_video)
+        assert "\n" not in str(info.value)
+
+
+def test_command_line(tmp_path, tiny_checkpoint, scene_video):
+    command = [sys.executable, "predict.py", f"input={scene_video}", f"ckpt_path={tiny_checkpoint}",
+               f"out={tmp_path / 'cli'}", "path_frames=4", "intrinsics=60,60,32,32"]
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+    assert "intrinsics: given intrinsics: fx=60.0" in done.stdout and "trajectory.txt" in done.stdout
+    failed = subprocess.run([*command, "fps=0"], cwd=ROOT, capture_output=True, text=True)
+    assert failed.returncode != 0 and "Traceback" not in failed.stderr
+    assert failed.stderr.strip().splitlines() == ["error: fps=0: must be a positive frame rate or null"]
