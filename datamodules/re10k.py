@@ -11,7 +11,7 @@ Camera file: line 1 is the video URL; every further line is
 world-to-camera matrix (OpenCV axes); fx, cx are normalised by the image width, fy, cy by the
 height. ``parse_camera_file`` raises ``DatasetFormatError`` naming the file and line of a
 malformed camera file; ``load_sequence`` then skips the sequence with a ``DataWarning`` quoting it.
-Frames with an unusable camera (non-positive focal length, non-rigid pose) and listed frames
+Frames with an unusable camera (non-finite values, non-positive focal length, non-rigid pose) and listed frames
 missing on disk are dropped with one ``DataWarning`` per sequence and reason.
 """
 
@@ -67,8 +67,6 @@ def parse_camera_file(path: str | Path) -> CameraFile:
             values = [float(value) for value in fields[1:]]
         except ValueError:
             raise format_error(path, lineno, "expected an integer timestamp and 18 numbers") from None
-        if not np.all(np.isfinite(values)):
-            raise format_error(path, lineno, "non-finite camera value")
         if timestamps and timestamp <= timestamps[-1]:
             raise format_error(path, lineno, f"timestamp {timestamp} does not increase")
         timestamps.append(timestamp)

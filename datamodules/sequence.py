@@ -139,7 +139,9 @@ def camera_problems(intrinsics: np.ndarray | None, c2w: np.ndarray) -> dict[str,
         rigid = orthonormal & bottom & (np.linalg.det(rot) > 0)
     problems = {"with a non-finite pose": ~finite, "with a non-rigid pose": finite & ~rigid}
     if intrinsics is not None:
-        problems["with a non-positive focal length"] = ~(intrinsics[:, :2] > 0).all(axis=1)
+        finite_intrinsics = np.isfinite(intrinsics).all(axis=1)
+        problems["with non-finite intrinsics"] = ~finite_intrinsics
+        problems["with a non-positive focal length"] = finite_intrinsics & ~(intrinsics[:, :2] > 0).all(axis=1)
     return problems
 
 

@@ -25,6 +25,8 @@ def _require(ok: bool, message: str):
 def validate_model(model: DictConfig):
     """Check the ``model`` group."""
     _require(int(model.num_planes) >= 2, f"model.num_planes must be an integer >= 2, got {model.num_planes}")
+    bad_steps = model.get("max_bad_steps", 20)
+    _require(int(bad_steps) >= 1, f"model.max_bad_steps must be an integer >= 1, got {bad_steps}")
     lo, hi = float(model.min_depth), float(model.max_depth)
     _require(0 < lo < hi, f"model.min_depth/max_depth must satisfy 0 < min_depth < max_depth, got {lo}/{hi}")
     _require(1 <= int(model.num_scales) <= 4, f"model.num_scales must be in 1..4, got {model.num_scales}")
@@ -53,12 +55,14 @@ def module_kwargs(cfg: DictConfig) -> dict:
     """Arguments of ``MonoNeRFModule`` from a composed training config."""
     net = OmegaConf.to_container(cfg.model, resolve=True)
     calibration = bool(net.pop("calibration"))
+    max_bad_steps = int(net.pop("max_bad_steps", 20))
     return dict(
         net=net,
         loss=OmegaConf.to_container(cfg.loss, resolve=True),
         optimizer=OmegaConf.to_container(cfg.optim.optimizer, resolve=True),
         scheduler=OmegaConf.to_container(cfg.optim.scheduler, resolve=True) if cfg.optim.get("scheduler") else None,
         calibration=calibration,
+        max_bad_steps=max_bad_steps,
     )
 
 

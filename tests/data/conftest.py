@@ -61,3 +61,9 @@ def hololens_missing_frame(shared_data, tmp_path) -> Path:
     (root / "depth" / "test").mkdir(parents=True)
     (root / "depth" / "test" / "hololens000").symlink_to(source / "depth" / "test" / "hololens000")
     return root
+
+
+@pytest.fixture
+def re10k_factory(tmp_path):
+    """``make(split_lengths)``: a RealEstate10K root under tmp_path (see ``make_re10k_root``)."""
+    return lambda split_lengths: make_re10k_root(tmp_path / "re10k", split_lengths)

@@ -78,7 +78,6 @@ def test_write_then_parse_roundtrip(tmp_path):
         (["url", "100 0.5 0.5 0.5 0.5 0 0 1 0 0 0 0 1 0 0 0 0 1"], 2),  # 17 numbers
         (["url", "100" + " 0.5" * 18, "200 0.5 x" + " 0.5" * 16], 3),  # not a number
         (["url", "100" + " 0.5" * 18, "", "100" + " 0.5" * 18], 4),  # timestamp repeats
-        (["url", "100 nan" + " 0.5" * 17], 2),  # non-finite
         (["100" + " 0.5" * 18], 1),  # URL line missing
     ],
 )

@@ -1,0 +1,168 @@
+"""Failures during training lose nothing: non-finite steps are skipped and stop the run after
+``max_bad_steps`` in a row, a run killed at any moment resumes to the same parameters, SIGTERM
+saves a checkpoint, and files are never seen half-written."""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import lightning.pytorch as pl
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+from datamodules.datamodule import VideoDataModule
+from mononerf.files import write_atomic
+from mononerf.lit.module import MonoNeRFModule
+
+ROOT = Path(__file__).resolve().parents[1]
+ADAM = {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-3}
+
+
+# ------------------------------------------------------------------------------------ numerics
+@pytest.fixture(scope="module")
+def clip_batch(synthetic_root) -> dict:
+    dm = VideoDataModule(kind="re10k", root=str(synthetic_root), image_size=[64, 64], batch_size=2, num_workers=0)
+    dm.setup("fit")
+    return next(iter(dm.train_dataloader()))
+
+
+def small_module(max_bad_steps: int) -> MonoNeRFModule:
+    torch.manual_seed(0)
+    net = {"num_planes": 4, "num_scales": 2, "depth_encoder": {"width": 0.5}}
+    return MonoNeRFModule(net=net, loss={}, optimizer=ADAM, max_bad_steps=max_bad_steps)
+
+
+def poisoned(batch: dict) -> dict:
+    return {**batch, "images": torch.full_like(batch["images"], float("nan"))}
+
+
+class ParameterSnapshots(pl.Callback):
+    """A copy of the parameters after every training batch."""
+
+    def __init__(self):
+        self.after = []
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+        self.after.append(torch.cat([p.detach().flatten().clone() for p in pl_module.parameters()]))
+
+
+def fit(module: MonoNeRFModule, batches: list[dict], snapshots: ParameterSnapshots) -> None:
+    trainer = pl.Trainer(
+        max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+        enable_model_summary=False, callbacks=[snapshots], accelerator="cpu",
+    )
+    trainer.fit(module, DataLoader(batches, batch_size=None))
+
+
+def test_non_finite_loss_steps_are_skipped_then_training_stops(clip_batch, capsys):
+    good, bad = clip_batch, poisoned(clip_batch)
+    module, snapshots = small_module(max_bad_steps=3), ParameterSnapshots()
+    with pytest.raises(FloatingPointError, match=r"3 consecutive non-finite steps .*applied no update"):
+        fit(module, [good, bad, good, bad, bad, bad, good], snapshots)
+    out = capsys.readouterr().out
+    assert "non-finite loss at step 1" in out and clip_batch["sequence"][0] in out
+    assert module.skipped_steps == 4
+    after = snapshots.after
+    assert not torch.equal(after[0], after[2])  # good steps update
+    assert torch.equal(after[0], after[1]) and torch.equal(after[2], after[4])  # bad steps do not
+    assert all(torch.isfinite(p).all() for p in module.parameters())
+
+
+def test_non_finite_gradients_are_dropped_before_the_update(clip_batch, capsys):
+    module, snapshots = small_module(max_bad_steps=5), ParameterSnapshots()
+    poison = {"on": False}
+    first = next(module.model.mpi_decoder.parameters())
+    first.register_hook(lambda grad: grad * float("nan") if poison["on"] else grad)
+
+    class PoisonSecondStep(pl.Callback):
+        def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+            poison["on"] = batch_idx == 1
+
+    trainer = pl.Trainer(
+        max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+        enable_model_summary=False, callbacks=[PoisonSecondStep(), snapshots], accelerator="cpu",
+    )
+    trainer.fit(module, DataLoader([clip_batch] * 3, batch_size=None))
+    assert "non-finite gradient at step 1" in capsys.readouterr().out
+    after = snapshots.after
+    assert torch.equal(after[0], after[1]) and not torch.equal(after[1], after[2])
+    assert module.skipped_steps == 1 and module.bad_steps == 0
+    assert all(torch.isfinite(p).all() for p in module.parameters())
+
+
+# ------------------------------------------------------------------------------- interruptions
+def train_command(data_root: Path, log_dir: Path, run_name: str, *extra: str) -> list[str]:
+    return [
+        sys.executable, "train.py", "debug=smoke", "trainer=cpu", f"data.root={data_root}",
+        f"paths.log_dir={log_dir}", f"run_name={run_name}", "eval_tasks=[]", "trainer.deterministic=true",
+        "trainer.max_steps=8", "trainer.max_epochs=-1", "trainer.limit_train_batches=3",
+        "trainer.val_check_interval=3", "callbacks.checkpoint.every_n_train_steps=1", "seed=7", *extra,
+    ]
+
+
+def last_checkpoint(log_dir: Path, run_name: str) -> dict:
+    return torch.load(log_dir / "train" / run_name / "checkpoints" / "last.ckpt", weights_only=True)
+
+
+def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 300) -> None:
+    start = time.time()
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        assert time.time() - start < timeout, f"{path} did not appear"
+        time.sleep(0.2)
+
+
+def test_sigkill_then_resume_equals_an_uninterrupted_run(synthetic_root, tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    subprocess.run(train_command(synthetic_root, tmp_path, "whole"), cwd=ROOT, env=env, check=True,
+                   capture_output=True)
+    whole = last_checkpoint(tmp_path, "whole")
+    assert whole["global_step"] == 8
+
+    proc = subprocess.Popen(train_command(synthetic_root, tmp_path, "killed"), cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wait_for(tmp_path / "train" / "killed" / "checkpoints" / "last.ckpt", proc)
+    time.sleep(random.Random().uniform(0.0, 1.5))  # anywhere in the following steps, saves included
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_at = last_checkpoint(tmp_path, "killed")["global_step"]  # readable: never half-written
+    assert 1 <= killed_at < 8, "the run was not killed in the middle"
+    subprocess.run(train_command(synthetic_root, tmp_path, "killed", "ckpt_path=last"), cwd=ROOT, env=env,
+                   check=True, capture_output=True)
+    resumed = last_checkpoint(tmp_path, "killed")
+    assert resumed["global_step"] == 8, f"killed at step {killed_at}"
+    for name, value in whole["state_dict"].items():
+        torch.testing.assert_close(resumed["state_dict"][name], value, rtol=1e-5, atol=1e-6, msg=name)
+
+
+def test_sigterm_saves_a_checkpoint_before_exiting(synthetic_root, tmp_path):
+    command = train_command(synthetic_root, tmp_path, "term", "trainer.max_steps=10000",
+                            "callbacks.checkpoint.every_n_train_steps=1000")
+    proc = subprocess.Popen(command, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"},
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    metrics = tmp_path / "train" / "term" / "csv" / "version_0" / "metrics.csv"
+    wait_for(metrics, proc)  # written after the first logged step
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=300)
+    assert "SIGTERM: saved" in out, out[-3000:]
+    step = last_checkpoint(tmp_path, "term")["global_step"]
+    assert 1 <= step < 10000
+
+
+def test_atomic_write_leaves_the_old_file_when_interrupted(tmp_path, monkeypatch):
+    target = tmp_path / "results.json"
+    write_atomic(target, "old")
+
+    def fail(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "replace", fail)
+    with pytest.raises(KeyboardInterrupt):
+        write_atomic(target, "new" * 1000)
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["results.json"]  # no temporary file left behind
