@@ -247,17 +247,17 @@ def stage_breakdown(step: TrainStep) -> dict:
 
 
 def step_flops(step: TrainStep) -> dict:
-    """FLOPs of one forward + backward, total and per sub-network (``FlopCounterMode``)."""
+    """FLOPs of one forward + backward (``FlopCounterMode``).
+
+    Only the total: the counter's per-module split attributes backward operators to whichever
+    module's backward hook is open (here most of the decoder's backward went to the pose
+    encoder), so it is not reported.
+    """
     counter = FlopCounterMode(display=False)
     with counter:
         step.forward().backward()
     step.optimizer.zero_grad(set_to_none=True)
-    per_module = counter.get_flop_counts()
-    subnets = {}
-    for name in SUBNETS:
-        key = next((k for k in per_module if k.count(".") == 1 and k.endswith("." + name)), None)
-        subnets[name] = sum(per_module[key].values()) if key else 0
-    return {"total": counter.get_total_flops(), **subnets}
+    return {"total": counter.get_total_flops()}
 
 
 def matmul_flops_per_s(device: torch.device, dtype: torch.dtype, size: int, repeats: int = 5) -> float:

@@ -234,3 +234,10 @@ def test_joblib_launcher_runs_jobs_in_parallel(tmp_path):
     assert sorted(j.overrides["model.calibration"] for j in jobs) == ["False", "True"]
     assert all(j.status == "done" for j in jobs)
     shutil.rmtree(logs)
+
+
+def test_sweep_folder_resolves_before_any_job_starts():
+    """The sweeper reads ``hydra.sweep.dir`` before the first job exists: the default paths must
+    resolve without a running Hydra job (no ``hydra:runtime`` interpolation)."""
+    cfg = compose_train(["sweep=planes"])
+    assert cfg.hydra.sweep.dir == f"{os.getcwd()}/outputs/train/multirun/planes"
