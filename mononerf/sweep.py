@@ -50,7 +50,8 @@ def _record(cfg: DictConfig) -> dict:
 
 def _training_length(cfg: DictConfig) -> dict:
     """The trainer settings that say how long a job trains; a longer run of a finished job trains on."""
-    return {key: cfg.trainer.get(key) for key in ("max_steps", "max_epochs", "limit_train_batches")}
+    trainer = cfg.get("trainer") or {}
+    return {key: trainer.get(key) for key in ("max_steps", "max_epochs", "limit_train_batches")}
 
 
 def finished(cfg: DictConfig) -> Optional[dict]:
