@@ -8,6 +8,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from mononerf.config import BACKBONE_STRIDE
 from mononerf.evaluation import io
 from mononerf.files import write_atomic
 from mononerf.evaluation.base import Evaluation
@@ -29,13 +30,16 @@ def resolve_device(name: str) -> torch.device:
 
 
 def load_model(ckpt_path: str, device: torch.device) -> torch.nn.Module:
-    """The ``MonoNeRF`` network of a ``MonoNeRFModule`` checkpoint, in eval mode on ``device``."""
-    from mononerf.lit.module import MonoNeRFModule
+    """The ``MonoNeRF`` network of a ``MonoNeRFModule`` checkpoint, in eval mode on ``device``.
 
-    if not Path(ckpt_path).is_file():
-        raise FileNotFoundError(f"ckpt_path: no such checkpoint file: {ckpt_path}")
-    module = MonoNeRFModule.load_from_checkpoint(ckpt_path, map_location="cpu")
-    return module.model.to(device).eval()
+    A missing, unreadable or foreign file, or one whose weights do not fit the model it describes,
+    raises ``ValueError`` with one line naming ``ckpt_path`` and the problem (the checks of
+    ``predict.py``).
+    """
+    from mononerf.predict.checkpoint import load_checkpoint
+
+    # the working resolution is data.image_size here; the size argument only satisfies the loader
+    return load_checkpoint(ckpt_path, device, size=(BACKBONE_STRIDE, BACKBONE_STRIDE)).module.model
 
 
 def build_evaluation(cfg: DictConfig, model: Optional[torch.nn.Module], out_dir: Path) -> Evaluation:

@@ -95,3 +95,21 @@ def test_real_checkpoint_end_to_end(tmp_path, tiny_checkpoint, no_lpips, task, f
     results = evaluate(cfg, datamodule=ListDataModule([square_batch(frames, 0)]))
     assert torch.isfinite(torch.tensor(results["metrics"][key])) and key in results["baseline"]
     assert any((tmp_path / "out" / "predictions").iterdir())
+
+
+def test_unusable_checkpoints_stop_with_one_line_naming_them(tiny_checkpoint, tmp_path):
+    from mononerf.evaluation.runner import load_model
+
+    junk = tmp_path / "junk.ckpt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match=r"ckpt_path=.*junk.ckpt: not a readable checkpoint"):
+        load_model(str(junk), torch.device("cpu"))
+    with pytest.raises(ValueError, match=r"ckpt_path=.*missing.ckpt: no such checkpoint file"):
+        load_model(str(tmp_path / "missing.ckpt"), torch.device("cpu"))
+    checkpoint = torch.load(tiny_checkpoint, weights_only=False)
+    checkpoint["hyper_parameters"]["net"] = {**checkpoint["hyper_parameters"]["net"], "depth_encoder": {"width": 1.0}}
+    other = tmp_path / "other_config.ckpt"
+    torch.save(checkpoint, other)
+    with pytest.raises(ValueError, match=r"other_config.ckpt: incompatible with this model code"):
+        load_model(str(other), torch.device("cpu"))
+    assert not load_model(str(tiny_checkpoint), torch.device("cpu")).training

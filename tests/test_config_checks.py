@@ -1,0 +1,43 @@
+"""Impossible or inconsistent config values stop at start-up with one line naming the key."""
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from mononerf.config import ConfigError, validate
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def train_config(data_root: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("train", overrides=[f"data.root={data_root}", *overrides])
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("model.num_planes=1", "model.num_planes must be an integer >= 2, got 1"),
+        ("model.min_depth=20", "model.min_depth/max_depth must satisfy 0 < min_depth < max_depth, got 20.0/20.0"),
+        ("model.min_depth=-1", "model.min_depth/max_depth must satisfy 0 < min_depth < max_depth, got -1.0/20.0"),
+        ("model.num_scales=5", "model.num_scales must be in 1..4, got 5"),
+        ("model.max_bad_steps=0", "model.max_bad_steps must be an integer >= 1, got 0"),
+        ("data.image_size=[100,128]", "data.image_size must be [H, W] with positive multiples of 32"),
+        ("data.ratio=0", "data.ratio must be in (0, 1], got 0.0"),
+        ("data.ratio=1.5", "data.ratio must be in (0, 1], got 1.5"),
+    ],
+)
+def test_bad_values_name_the_key(tmp_path, override, message):
+    with pytest.raises(ConfigError) as err:
+        validate(train_config(tmp_path, override))
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_missing_data_root(tmp_path):
+    with pytest.raises(ConfigError, match=r"data.root does not exist or is not a folder: .*nowhere"):
+        validate(train_config(tmp_path / "nowhere"))
+
+
+def test_defaults_pass(tmp_path):
+    validate(train_config(tmp_path))
