@@ -6,6 +6,7 @@ import warnings
 
 import cv2
 import numpy as np
+import torch
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -236,3 +237,17 @@ def test_hololens_copy_with_a_truncated_frame(shared_data, tmp_path):
     with pytest.warns(DataWarning, match=victim.name):
         for i in range(len(train)):
             train[i]
+
+
+def test_unreadable_frame_is_replaced_inside_a_loader_worker(re10k_factory):
+    root = re10k_factory({"train": [12, 12, 12], "test": [31]})
+    bad = frame_paths(root, "train", "train_0")[5]
+    bad.write_bytes(b"\x89PNG broken")
+    dm = make(root, num_workers=1, val_fraction=0.0)
+    dm.setup("fit")
+    train = dm.datasets["train"]
+    names = [s.name for s in train.sequences]
+    assert any(names[c.sequence] == "train_0" and 5 in c.frames for c in train.clips)  # a clip reads it
+    batches = list(dm.train_dataloader())  # a FrameReadError in the worker would end the loop
+    assert sum(len(b["sequence"]) for b in batches) == len(dm.datasets["train"])
+    assert all(torch.isfinite(b["images"]).all() for b in batches)
