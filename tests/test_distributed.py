@@ -1,0 +1,124 @@
+"""Two CPU processes (gloo): each rank trains on its own clips, and the custom metrics reduce across
+ranks to the single-process value."""
+
+import json
+import os
+import socket
+from pathlib import Path
+
+import lightning.pytorch as pl
+import numpy as np
+import pytest
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+
+from datamodules.datamodule import VideoDataModule
+from datamodules.re10k import write_camera_file
+from mononerf.metrics.depth import DepthMetrics
+from mononerf.metrics.trajectory import TrajectoryMetrics
+
+WORLD = 2
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def tiny_re10k(root: Path, sequences: int = 4, frames: int = 12) -> Path:
+    """RealEstate10K root of random 32×32 frames (camera moving along x)."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    for i in range(sequences):
+        name = f"train_{i}"
+        stamps = 1_000_000 + np.arange(frames, dtype=np.int64) * 33_333
+        w2c = np.tile(np.eye(4)[:3], (frames, 1, 1))
+        w2c[:, 0, 3] = -0.1 * np.arange(frames)
+        write_camera_file(root / "train" / f"{name}.txt", f"test://{name}", stamps, np.tile((0.9, 0.9, 0.5, 0.5), (frames, 1)), w2c)
+        (root / "frames" / "train" / name).mkdir(parents=True)
+        for stamp in stamps:
+            cv2.imwrite(str(root / "frames" / "train" / name / f"{stamp}.png"), rng.integers(0, 256, (32, 32, 3), np.uint8))
+    return root
+
+
+class ClipRecorder(pl.LightningModule):
+    """Writes the clips each rank trains on to ``<out>/rank<k>.json``; one parameter, dummy loss."""
+
+    def __init__(self, out: str):
+        super().__init__()
+        self.out, self.seen = out, []
+        self.weight = torch.nn.Parameter(torch.zeros(1))
+
+    def training_step(self, batch, batch_idx):
+        self.seen += [f"{s}/{ids[0]}" for s, ids in zip(batch["sequence"], batch["frame_ids"])]
+        return (self.weight * batch["images"].mean()).sum() ** 2
+
+    def on_train_end(self):
+        Path(self.out, f"rank{self.global_rank}.json").write_text(json.dumps(self.seen))
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=0.1)
+
+
+def test_ranks_train_on_disjoint_clips(tmp_path):
+    root = tiny_re10k(tmp_path / "re10k")
+    dm = VideoDataModule(kind="re10k", root=str(root), image_size=(32, 32), batch_size=2, num_workers=0,
+                         val_fraction=0.0)
+    trainer = pl.Trainer(strategy="ddp_spawn", accelerator="cpu", devices=WORLD, max_epochs=1, logger=False,
+                         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
+                         limit_val_batches=0)
+    trainer.fit(ClipRecorder(str(tmp_path)), datamodule=dm)
+    seen = [json.loads((tmp_path / f"rank{r}.json").read_text()) for r in range(WORLD)]
+    dm.setup("fit")
+    every = {f"{dm.datasets['train'].sequences[c.sequence].name}/{dm.datasets['train'].sequences[c.sequence].frame_ids[c.frames[0]]}"
+             for c in dm.datasets["train"].clips}
+    assert all(seen) and not set(seen[0]) & set(seen[1])
+    assert set(seen[0]) | set(seen[1]) == every  # together one pass over the clips (8 clips, 4 per rank)
+
+
+def depth_batches(seed: int = 0) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    g = torch.Generator().manual_seed(seed)
+    return [(torch.rand(1, 1, 16, 16, generator=g) * 5 + 0.5, torch.rand(1, 1, 16, 16, generator=g) * 8 + 0.2)
+            for _ in range(6)]
+
+
+def trajectory_batches(seed: int = 0) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    g = torch.Generator().manual_seed(seed)
+    batches = []
+    for _ in range(4):
+        est, gt = torch.eye(4).repeat(1, 30, 1, 1), torch.eye(4).repeat(1, 30, 1, 1)
+        est[..., :3, 3] = torch.randn(1, 30, 3, generator=g).cumsum(1)
+        gt[..., :3, 3] = torch.randn(1, 30, 3, generator=g).cumsum(1)
+        batches.append((est, gt))
+    return batches
+
+
+def computed(metric, batches) -> dict:
+    for batch in batches:
+        metric.update(*batch)
+    return {k: float(v) for k, v in metric.compute().items() if torch.as_tensor(v).numel() == 1}
+
+
+def reduce_worker(rank: int, port: int, out: str) -> None:
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    dist.init_process_group("gloo", rank=rank, world_size=WORLD)
+    results = {
+        "depth": computed(DepthMetrics(), depth_batches()[rank::WORLD]),
+        "trajectory": computed(TrajectoryMetrics(), trajectory_batches()[rank::WORLD]),
+    }
+    Path(out, f"metrics{rank}.json").write_text(json.dumps(results))
+    dist.destroy_process_group()
+
+
+def test_depth_and_trajectory_metrics_reduce_across_ranks(tmp_path):
+    mp.spawn(reduce_worker, args=(free_port(), str(tmp_path)), nprocs=WORLD, join=True)
+    single = {"depth": computed(DepthMetrics(), depth_batches()), "trajectory": computed(TrajectoryMetrics(), trajectory_batches())}
+    for rank in range(WORLD):
+        reduced = json.loads((tmp_path / f"metrics{rank}.json").read_text())
+        for group, values in single.items():
+            assert values, group
+            for name, value in values.items():
+                assert reduced[group][name] == pytest.approx(value, rel=1e-5), (group, name)
