@@ -7,14 +7,12 @@ import socket
 from pathlib import Path
 
 import lightning.pytorch as pl
-import numpy as np
 import pytest
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
 from datamodules.datamodule import VideoDataModule
-from datamodules.re10k import write_camera_file
 from mononerf.metrics.depth import DepthMetrics
 from mononerf.metrics.trajectory import TrajectoryMetrics
 
@@ -25,23 +23,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def tiny_re10k(root: Path, sequences: int = 4, frames: int = 12) -> Path:
-    """RealEstate10K root of random 32×32 frames (camera moving along x)."""
-    import cv2
-
-    rng = np.random.default_rng(0)
-    for i in range(sequences):
-        name = f"train_{i}"
-        stamps = 1_000_000 + np.arange(frames, dtype=np.int64) * 33_333
-        w2c = np.tile(np.eye(4)[:3], (frames, 1, 1))
-        w2c[:, 0, 3] = -0.1 * np.arange(frames)
-        write_camera_file(root / "train" / f"{name}.txt", f"test://{name}", stamps, np.tile((0.9, 0.9, 0.5, 0.5), (frames, 1)), w2c)
-        (root / "frames" / "train" / name).mkdir(parents=True)
-        for stamp in stamps:
-            cv2.imwrite(str(root / "frames" / "train" / name / f"{stamp}.png"), rng.integers(0, 256, (32, 32, 3), np.uint8))
-    return root
 
 
 class ClipRecorder(pl.LightningModule):
@@ -63,8 +44,8 @@ class ClipRecorder(pl.LightningModule):
         return torch.optim.SGD(self.parameters(), lr=0.1)
 
 
-def test_ranks_train_on_disjoint_clips(tmp_path):
-    root = tiny_re10k(tmp_path / "re10k")
+def test_ranks_train_on_disjoint_clips(re10k_factory, tmp_path):
+    root = re10k_factory({"train": [12, 12, 12, 12]})
     dm = VideoDataModule(kind="re10k", root=str(root), image_size=(32, 32), batch_size=2, num_workers=0,
                          val_fraction=0.0)
     trainer = pl.Trainer(strategy="ddp_spawn", accelerator="cpu", devices=WORLD, max_epochs=1, logger=False,

@@ -15,7 +15,6 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from datamodules.datamodule import VideoDataModule
 from mononerf.files import write_atomic
 from mononerf.lit.module import MonoNeRFModule
 
@@ -24,13 +23,6 @@ ADAM = {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-3}
 
 
 # ------------------------------------------------------------------------------------ numerics
-@pytest.fixture(scope="module")
-def clip_batch(synthetic_root) -> dict:
-    dm = VideoDataModule(kind="re10k", root=str(synthetic_root), image_size=[64, 64], batch_size=2, num_workers=0)
-    dm.setup("fit")
-    return next(iter(dm.train_dataloader()))
-
-
 def small_module(max_bad_steps: int) -> MonoNeRFModule:
     torch.manual_seed(0)
     net = {"num_planes": 4, "num_scales": 2, "depth_encoder": {"width": 0.5}}

@@ -8,9 +8,9 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from mononerf.config import BACKBONE_STRIDE
 from mononerf.evaluation import io
 from mononerf.files import write_atomic
+from mononerf.lit.checkpoint_io import load_module
 from mononerf.evaluation.base import Evaluation
 from mononerf.evaluation.depth import DepthEvaluation
 from mononerf.evaluation.nvs import NVSEvaluation
@@ -30,16 +30,9 @@ def resolve_device(name: str) -> torch.device:
 
 
 def load_model(ckpt_path: str, device: torch.device) -> torch.nn.Module:
-    """The ``MonoNeRF`` network of a ``MonoNeRFModule`` checkpoint, in eval mode on ``device``.
-
-    A missing, unreadable or foreign file, or one whose weights do not fit the model it describes,
-    raises ``ValueError`` with one line naming ``ckpt_path`` and the problem (the checks of
-    ``predict.py``).
-    """
-    from mononerf.predict.checkpoint import load_checkpoint
-
-    # the working resolution is data.image_size here; the size argument only satisfies the loader
-    return load_checkpoint(ckpt_path, device, size=(BACKBONE_STRIDE, BACKBONE_STRIDE)).module.model
+    """The ``MonoNeRF`` network of a ``MonoNeRFModule`` checkpoint, in eval mode on ``device``
+    (``CheckpointError``, one line naming ``ckpt_path``, when it cannot be used)."""
+    return load_module(ckpt_path, device)[0].model
 
 
 def build_evaluation(cfg: DictConfig, model: Optional[torch.nn.Module], out_dir: Path) -> Evaluation:

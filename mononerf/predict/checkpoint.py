@@ -5,10 +5,10 @@ from pathlib import Path
 
 import torch
 
+from mononerf.config import BACKBONE_STRIDE
+from mononerf.lit.checkpoint_io import CheckpointError, load_module
 from mononerf.lit.module import MonoNeRFModule
 from mononerf.predict.errors import PredictError
-
-BACKBONE_STRIDE = 32
 
 
 @dataclass
@@ -35,22 +35,10 @@ def working_size(value, where: str) -> tuple[int, int]:
 
 def load_checkpoint(path: str | Path, device: torch.device, size=None) -> Loaded:
     """Read a checkpoint of ``train.py``; ``size`` is used when it stores no ``image_size``."""
-    path = Path(path)
-    if not path.is_file():
-        raise PredictError(f"ckpt_path={path}: no such checkpoint file")
     try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as err:  # torch reports truncated or foreign files with several exception types
-        raise PredictError(f"ckpt_path={path}: not a readable checkpoint ({type(err).__name__})") from None
-    hparams = checkpoint.get("hyper_parameters") if isinstance(checkpoint, dict) else None
-    if not isinstance(hparams, dict) or "net" not in hparams or "state_dict" not in checkpoint:
-        raise PredictError(f"ckpt_path={path}: not a MonoNeRFModule checkpoint (no model hyper-parameters)")
-    try:
-        module = MonoNeRFModule(**hparams)
-        module.load_state_dict(checkpoint["state_dict"])
-    except (TypeError, RuntimeError, ValueError, KeyError) as err:
-        reason = " ".join(str(err).split())[:240] or type(err).__name__
-        raise PredictError(f"ckpt_path={path}: incompatible with this model code ({reason})") from None
+        module, checkpoint = load_module(path, device)
+    except CheckpointError as err:
+        raise PredictError(str(err)) from None
     data = checkpoint.get("datamodule_hyper_parameters") or {}
     if data.get("image_size") is not None:
         working, from_checkpoint = working_size(data["image_size"], f"ckpt_path={path} image_size"), True
@@ -58,4 +46,4 @@ def load_checkpoint(path: str | Path, device: torch.device, size=None) -> Loaded
         working, from_checkpoint = working_size(size, f"size={size}"), False
     else:
         raise PredictError(f"ckpt_path={path}: the checkpoint stores no working resolution; pass size=[H,W]")
-    return Loaded(module.to(device).eval(), working, from_checkpoint, str(data.get("resize", "squash")))
+    return Loaded(module, working, from_checkpoint, str(data.get("resize", "squash")))

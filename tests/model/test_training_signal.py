@@ -4,7 +4,6 @@ the calibration switch removes exactly its two terms, and one clip can be overfi
 import pytest
 import torch
 
-from datamodules.datamodule import VideoDataModule
 from mononerf.geometry.poses import relative_pose
 from mononerf.losses.calibration import reprojection
 from mononerf.lit.module import MonoNeRFModule
@@ -20,13 +19,6 @@ def small_module(calibration: bool = True, planes: int = 8) -> MonoNeRFModule:
         optimizer=ADAM,
         calibration=calibration,
     )
-
-
-@pytest.fixture(scope="module")
-def clip_batch(synthetic_root) -> dict:
-    dm = VideoDataModule(kind="re10k", root=str(synthetic_root), image_size=[64, 64], batch_size=2, num_workers=0)
-    dm.setup("fit")
-    return next(iter(dm.train_dataloader()))
 
 
 def test_gradients_reach_all_three_networks(clip_batch):
