@@ -16,8 +16,10 @@ defaults:
   - debug: null
 
 task_name: train
-# run folder name under ${paths.log_dir}/${task_name}/; fixed names make `ckpt_path=last` resume that run
-run_name: ${now:%Y-%m-%d_%H-%M-%S}
+# run folder name under ${paths.log_dir}/${task_name}/; fixed names make `ckpt_path=last` resume that run.
+# Default: slurm-<job id> under SLURM, torchrun-<rdzv id> under torchrun (the same for every rank and
+# after a requeue), else the start time (mononerf/launch.py)
+run_name: ${run_id:}
 # folder of a multirun under ${paths.log_dir}/${task_name}/multirun/
 sweep_name: ${now:%Y-%m-%d_%H-%M-%S}
 seed: 0

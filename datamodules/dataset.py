@@ -72,24 +72,19 @@ class ClipDataset(Dataset):
     def _sample(self, clip: Clip) -> dict:
         sequence = self.sequences[clip.sequence]
         frames = list(clip.frames)
-        images, intrinsics, sizes = [], [], []
-        for frame in frames:
-            rgb = sequence.read_image(frame)
-            sizes.append(rgb.shape[:2])
-            box = crop_box(*rgb.shape[:2], self.image_size, self.resize)
-            images.append(fit_image(rgb, box, self.image_size))
-            intrinsics.append(
-                pixel_intrinsics(sequence.intrinsics[frame], rgb.shape[:2], box, self.image_size)
-            )
-        sample = {
-            "images": torch.stack(images),
-            "K": torch.from_numpy(np.stack(intrinsics)).float(),
-            "c2w": torch.from_numpy(sequence.c2w[frames]).float(),
-            "timestamps": torch.from_numpy(sequence.timestamps[frames].astype(np.float64)),
-            "sequence": sequence.name,
-            "frame_ids": [sequence.frame_ids[frame] for frame in frames],
-            "source_index": clip.source_index,
-        }
+        rgbs = [sequence.read_image(frame) for frame in frames]
+        sample = frames_sample(
+            rgbs,
+            sequence.intrinsics[frames],
+            sequence.c2w[frames],
+            sequence.timestamps[frames],
+            sequence.name,
+            [sequence.frame_ids[frame] for frame in frames],
+            clip.source_index,
+            self.image_size,
+            self.resize,
+        )
+        sizes = [rgb.shape[:2] for rgb in rgbs]
         if self.load_depth and sequence.has_depth[frames].all():
             sample["depth"] = self._depths(sequence, frames, sizes)
         return sample
@@ -105,6 +100,39 @@ class ClipDataset(Dataset):
             if self.depth_size == "native" and depth.shape != maps[0].shape:
                 raise FrameReadError(f"{name}: depth map {h}x{w} differs in size from the first of its clip")
         return torch.stack([fit_depth(depth, self.image_size, self.resize, self.depth_size) for depth in maps])
+
+
+def frames_sample(
+    rgbs: list[np.ndarray],
+    intrinsics: np.ndarray,
+    c2w: np.ndarray,
+    timestamps: np.ndarray,
+    sequence: str,
+    frame_ids: list[str],
+    source_index: int,
+    image_size: tuple[int, int],
+    resize: str,
+) -> dict:
+    """The sample dict of a clip (keys as in ``ClipDataset``, without depth) from its decoded frames.
+
+    Args:
+        rgbs: N (h, w, 3) uint8 frames at their native size; intrinsics: (N, 4) normalised;
+        c2w: (N, 4, 4) camera-to-world, OpenCV axes; timestamps: (N,) seconds.
+    """
+    images, K = [], []
+    for rgb, normalised in zip(rgbs, intrinsics):
+        box = crop_box(*rgb.shape[:2], image_size, resize)
+        images.append(fit_image(rgb, box, image_size))
+        K.append(pixel_intrinsics(normalised, rgb.shape[:2], box, image_size))
+    return {
+        "images": torch.stack(images),
+        "K": torch.from_numpy(np.stack(K)).float(),
+        "c2w": torch.from_numpy(np.asarray(c2w)).float(),
+        "timestamps": torch.from_numpy(np.asarray(timestamps).astype(np.float64)),
+        "sequence": sequence,
+        "frame_ids": list(frame_ids),
+        "source_index": int(source_index),
+    }
 
 
 def collate_samples(samples: list[dict]) -> dict:

@@ -39,6 +39,14 @@ def read_rgb(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(_imread(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
+def decode_rgb(data: bytes, name: str) -> np.ndarray:
+    """``read_rgb`` for an encoded image held in memory (``name`` is used in errors)."""
+    array = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if array is None:
+        raise FrameReadError(f"cannot decode {name}: not an image")
+    return cv2.cvtColor(array, cv2.COLOR_BGR2RGB)
+
+
 def read_depth(path: str | Path, units_per_metre: float) -> np.ndarray:
     """Single-channel uint16 depth image as (H, W) float32 metres; 0 stays 0 (invalid)."""
     raw = _imread(path, cv2.IMREAD_UNCHANGED)

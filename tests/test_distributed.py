@@ -103,3 +103,51 @@ def test_depth_and_trajectory_metrics_reduce_across_ranks(tmp_path):
             assert values, group
             for name, value in values.items():
                 assert reduced[group][name] == pytest.approx(value, rel=1e-5), (group, name)
+
+
+def test_ranks_stream_disjoint_shards(synthetic_root, tmp_path):
+    from datamodules.shards import ShardDataModule, main as convert_main
+
+    shards = tmp_path / "shards"
+    convert_main(["--from", "re10k", "--root", str(synthetic_root), "--to", str(shards), "--chunk-bytes", "100KB"])
+    dm = ShardDataModule(str(shards), image_size=(32, 32), batch_size=2, num_workers=0)
+    trainer = pl.Trainer(strategy="ddp_spawn", accelerator="cpu", devices=WORLD, max_epochs=1, logger=False,
+                         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
+                         limit_val_batches=0)
+    trainer.fit(ClipRecorder(str(tmp_path)), datamodule=dm)
+    seen = [json.loads((tmp_path / f"rank{r}.json").read_text()) for r in range(WORLD)]
+    total = json.loads((shards / "meta.json").read_text())["counts"]["train"]
+    assert all(seen) and not set(seen[0]) & set(seen[1])
+    # each rank reads its own chunks; to keep the ranks in step, at most one batch per rank is dropped
+    assert total - WORLD * 2 < len(set(seen[0]) | set(seen[1])) <= total
+
+
+def test_ddp_run_logs_and_checkpoints_once_and_resumes(synthetic_root, tmp_path):
+    from test_train import _csv_rows, run_train, tiny
+
+    common = tiny(tmp_path, synthetic_root, "trainer=ddp_spawn", "run_name=ddp", "trainer.max_epochs=-1",
+                  "trainer.limit_train_batches=2", "trainer.val_check_interval=2", "eval_tasks=[]")
+    run_train(*common, "trainer.max_steps=2")
+    run = tmp_path / "train" / "ddp"
+    run_train(*common, "trainer.max_steps=4", "ckpt_path=last")
+    assert torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 4
+    assert sorted(p.name for p in (run / "csv").iterdir()) == ["version_0"]  # one logger, on rank 0
+    steps = [row["step"] for row in _csv_rows(run) if row.get("train/loss")]
+    assert steps and len(steps) == len(set(steps))  # no row written twice
+    assert sorted(p.name for p in (run / "checkpoints").glob("step*.ckpt")) == [f"step{s:07d}.ckpt" for s in range(1, 5)]
+
+
+def test_image_grids_are_written_by_rank_zero_only(tmp_path, clip_batch):
+    from types import SimpleNamespace
+
+    from mononerf.lit.callbacks import ImageGridLogger
+    from mononerf.models.mononerf import MonoNeRF
+
+    net = MonoNeRF(num_planes=4, num_scales=1)
+    with torch.no_grad():
+        module = SimpleNamespace(_last_outputs=net(clip_batch))
+    for zero in (False, True):
+        trainer = SimpleNamespace(global_step=2, is_global_zero=zero, default_root_dir=str(tmp_path / str(zero)))
+        ImageGridLogger(every_n_steps=1).on_train_batch_end(trainer, module, None, clip_batch, 0)
+    assert not (tmp_path / "False").exists()
+    assert (tmp_path / "True" / "images" / "step_0000002.png").is_file()

@@ -1,0 +1,20 @@
+#!/bin/bash
+# Multi-node DDP training under SLURM: `sbatch scripts/slurm_train.sbatch [overrides ...]`.
+# One task per GPU; Lightning reads the rank and world size from SLURM. The run folder is
+# outputs/train/slurm-<job id>: a requeued job (pre-emption, time limit) keeps its id, finds its
+# folder and resumes from last.ckpt (ckpt_path=last). Lightning saves a checkpoint and requeues the
+# job on SIGUSR1, which --signal sends 120 s before the time limit. Edit the resources to your cluster.
+#SBATCH --job-name=mononerf
+#SBATCH --nodes=2
+#SBATCH --ntasks-per-node=4
+#SBATCH --gpus-per-node=4
+#SBATCH --cpus-per-task=8
+#SBATCH --mem=0
+#SBATCH --time=24:00:00
+#SBATCH --requeue
+#SBATCH --signal=SIGUSR1@120
+#SBATCH --output=outputs/slurm/%j.out
+
+set -euo pipefail
+srun python train.py trainer=ddp trainer.num_nodes="${SLURM_JOB_NUM_NODES}" \
+    trainer.devices="${SLURM_NTASKS_PER_NODE}" ckpt_path=last "$@"

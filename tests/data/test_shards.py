@@ -1,0 +1,88 @@
+"""LitData shards: the converter keeps every clip of the folder reader, bit for bit, and the
+streaming loader resumes mid-epoch."""
+
+import json
+
+import pytest
+import torch
+
+from datamodules.datamodule import VideoDataModule
+from datamodules.shards import ShardClips, ShardDataModule, main as convert_main
+
+SIZE = (32, 32)
+
+
+def key(sample) -> tuple:
+    return sample["sequence"], tuple(sample["frame_ids"])
+
+
+@pytest.fixture(scope="module")
+def shards(synthetic_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("shards") / "synthetic"
+    convert_main(["--from", "re10k", "--root", str(synthetic_root), "--to", str(out), "--chunk-bytes", "200KB"])
+    return out
+
+
+def folder_samples(root, role: str) -> dict:
+    dm = VideoDataModule(kind="re10k", root=str(root), image_size=SIZE, load_depth=False, num_workers=0)
+    dm.setup("fit")
+    dataset = dm.datasets[role]
+    return {key(s): s for s in (dataset[i] for i in range(len(dataset)))}
+
+
+@pytest.mark.parametrize("role", ["train", "val"])
+def test_shards_hold_the_same_clips_as_the_folders(shards, synthetic_root, role):
+    expected = folder_samples(synthetic_root, role)
+    got = {key(s): s for s in ShardClips(shards / role, SIZE)}
+    assert expected and set(got) == set(expected)
+    for name, sample in expected.items():
+        for field in ("images", "K", "c2w", "timestamps"):
+            assert torch.equal(got[name][field], sample[field]), (name, field)
+        assert got[name]["source_index"] == sample["source_index"]
+    meta = json.loads((shards / "meta.json").read_text())
+    assert meta["complete"] and meta["counts"][role] == len(expected)
+    assert meta["clips"]["interval"] == 5 and meta["chunks"]["train"] > 1  # several chunks to split between workers
+
+
+def batch_keys(batch) -> list:
+    return [(s, tuple(ids)) for s, ids in zip(batch["sequence"], batch["frame_ids"])]
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_streaming_loader_resumes_mid_epoch(shards, workers):
+    dm = ShardDataModule(str(shards), image_size=SIZE, batch_size=2, num_workers=workers, seed=5)
+    full = [batch_keys(b) for b in dm.train_dataloader()]
+    flat = [k for b in full for k in b]
+    assert len(flat) == len(set(flat)) == ShardClips(shards / "train", SIZE).__len__()  # one pass, each clip once
+
+    interrupted = dm.train_dataloader()
+    seen = []
+    for i, batch in enumerate(interrupted):
+        seen.append(batch_keys(batch))
+        if i == 2:
+            state = interrupted.state_dict()
+            break
+    resumed = ShardDataModule(str(shards), image_size=SIZE, batch_size=2, num_workers=workers, seed=5).train_dataloader()
+    resumed.load_state_dict(state)
+    rest = [batch_keys(b) for b in resumed]
+    assert seen + rest == full
+
+
+def test_shuffle_depends_on_the_seed(shards):
+    order = [
+        [k for b in ShardDataModule(str(shards), image_size=SIZE, batch_size=2, num_workers=0, seed=s).train_dataloader()
+         for k in batch_keys(b)]
+        for s in (1, 2)
+    ]
+    assert sorted(order[0]) == sorted(order[1]) and order[0] != order[1]
+
+
+def test_not_a_shard_folder_is_a_clear_error(tmp_path, synthetic_root):
+    with pytest.raises(FileNotFoundError, match="no meta.json"):
+        ShardDataModule(str(tmp_path))
+    (tmp_path / "junk.txt").write_text("x")
+    with pytest.raises(FileExistsError, match="not a shard folder"):
+        convert_main(["--from", "re10k", "--root", str(synthetic_root), "--to", str(tmp_path)])
+    (tmp_path / "meta.json").write_text(json.dumps({"format": "mononerf-clips-1", "complete": False}))
+    with pytest.raises(ValueError, match="did not finish"):
+        ShardDataModule(str(tmp_path))
