@@ -23,7 +23,6 @@ clip (``frames_sample`` builds both).
 
 import argparse
 import json
-import logging
 import warnings
 from functools import partial
 from pathlib import Path
@@ -37,8 +36,6 @@ from datamodules.errors import DataWarning, FrameReadError
 from datamodules.image_io import decode_rgb
 from datamodules.sequence import FileSequence
 from datamodules.transforms import RESIZE_MODES
-
-log = logging.getLogger(__name__)
 
 FORMAT = "mononerf-clips-1"
 ROLES = ("train", "val")

@@ -6,7 +6,8 @@ its time between the sub-networks, the renderer, the losses and the optimizer (t
 backward ops are attributed to the stage whose forward op created them), its FLOPs
 (``FlopCounterMode``: convolutions and matrix products) against a plain matmul in the same dtype,
 peak memory, inference latencies (monocular depth, MPI build, novel view from a cached MPI) and
-the data loader's throughput on the configured dataset. The model, loss weights, optimizer and
+the data loader's clips/s on the configured dataset, from its folders and from LitData shards of the
+same clips (datamodules/shards.py). The model, loss weights, optimizer and
 data loader come from the Hydra configs in ``conf/`` (``--override`` adds Hydra overrides).
 
 Prints one JSON object on stdout and a table on stderr.
@@ -20,6 +21,7 @@ import platform
 import resource
 import statistics
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +33,10 @@ from omegaconf import DictConfig
 from torch.profiler import ProfilerActivity, profile, record_function
 from torch.utils.flop_counter import FlopCounterMode
 
+from datamodules.shards import ShardDataModule, convert
 from mononerf.config import module_kwargs
+from mononerf.geometry.planes import plane_disparities
+from mononerf.rendering.mpi import MPI, render_target
 from mononerf.lit.module import MonoNeRFModule
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -318,13 +323,50 @@ def bench_inference(cfg: DictConfig, bc: BenchConfig, args, device: torch.device
     }
 
 
+# -- renderer --------------------------------------------------------------------------------------
+def copy_bandwidth(device: torch.device, megabytes: int = 256, repeats: int = 5) -> float:
+    """Bytes/s of a large tensor copy (each byte read once and written once)."""
+    source = torch.rand(megabytes * 2**18, device=device)
+    target = torch.empty_like(source)
+    seconds = statistics.median(timed(lambda: target.copy_(source), repeats, 1, device))
+    return 2 * source.numel() * source.element_size() / seconds
+
+
+def bench_renderer(bc: BenchConfig, args, device: torch.device) -> dict:
+    """Warp + composite forward and backward (``render_target``) of a random MPI against the
+    memory-bandwidth bound: reading the planes (RGB + σ, fp32) and writing the warped planes
+    forward, reading their gradient and writing the planes' gradient backward (4 passes over
+    ``B·D·4·H·W`` floats) at the measured copy bandwidth."""
+    torch.manual_seed(0)
+    B, D, H, W = bc.batch, bc.planes, bc.height, bc.width
+    rgb = torch.rand(B, D, 3, H, W, device=device, requires_grad=True)
+    sigma = torch.rand(B, D, 1, H, W, device=device, requires_grad=True)
+    disparity = plane_disparities(B, D, 0.2, 20.0, False, device)
+    K = torch.tensor([[0.8 * W, 0, W / 2], [0, 0.8 * H, H / 2], [0, 0, 1]], device=device).expand(B, 3, 3)
+    T = torch.eye(4, device=device).repeat(B, 1, 1)
+    T[:, :3, 3] = torch.tensor([0.05, -0.02, 0.1], device=device)
+
+    def step():
+        out = render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, T)
+        (out["rgb"].sum() + out["depth"].sum()).backward()
+
+    seconds = statistics.median(timed(step, max(args.steps, 3), 1, device))
+    bandwidth = copy_bandwidth(device)
+    plane_bytes = (rgb.numel() + sigma.numel()) * rgb.element_size()
+    bound = 4 * plane_bytes / bandwidth
+    return {
+        "fwd_bwd_ms": round(1e3 * seconds, 2),
+        "copy_gb_per_s": round(bandwidth / 1e9, 2),
+        "bandwidth_bound_ms": round(1e3 * bound, 2),
+        "ratio_to_bound": round(seconds / bound, 2),
+    }
+
+
 # -- data ------------------------------------------------------------------------------------------
-def bench_data(cfg: DictConfig, batches: int) -> dict:
-    """Training clips/s of the configured data module and workers (the first batch is not timed)."""
-    datamodule = instantiate(cfg.data, _convert_="all")
-    datamodule.setup("fit")
-    loader = datamodule.train_dataloader()
-    iterator = iter(loader)
+def clips_per_s(datamodule, batches: int) -> dict:
+    """Training clips/s of ``datamodule``'s train loader over ``batches`` batches (the first, which
+    starts the workers, is not timed)."""
+    iterator = iter(datamodule.train_dataloader())
     next(iterator)
     clips, start = 0, time.perf_counter()
     for _ in range(batches):
@@ -333,12 +375,25 @@ def bench_data(cfg: DictConfig, batches: int) -> dict:
         except StopIteration:
             break
     seconds = time.perf_counter() - start
-    return {
-        "root": str(cfg.data.root),
-        "num_workers": int(cfg.data.num_workers),
-        "clips": clips,
-        "clips_per_s": round(clips / seconds, 2),
-    }
+    return {"clips": clips, "clips_per_s": round(clips / seconds, 2)}
+
+
+def bench_data(cfg: DictConfig, batches: int, shards: Path | None = None) -> dict:
+    """Clips/s of the configured folder data and of the same clips as LitData shards (``shards``,
+    or converted into a temporary folder first, conversion time reported), same workers and batch."""
+    folders = instantiate(cfg.data, _convert_="all")
+    folders.setup("fit")
+    result = {"root": str(cfg.data.root), "num_workers": int(cfg.data.num_workers), "folders": clips_per_s(folders, batches)}
+    with tempfile.TemporaryDirectory() as tmp:
+        if shards is None:
+            shards, start = Path(tmp) / "shards", time.perf_counter()
+            convert(folders, shards, num_workers=max(int(cfg.data.num_workers), 1))
+            result["conversion_s"] = round(time.perf_counter() - start, 2)
+        sharded = ShardDataModule(
+            str(shards), cfg.data.image_size, cfg.data.resize, cfg.data.batch_size, num_workers=int(cfg.data.num_workers)
+        )
+        result["shards"] = {"root": str(shards), **clips_per_s(sharded, batches)}
+    return result
 
 
 # -- report ----------------------------------------------------------------------------------------
@@ -369,7 +424,7 @@ def table(report: dict) -> str:
         f"{report['machine']['device']}, {report['precision']}, {report['machine']['torch_threads']} threads, "
         f"load {report['machine']['loadavg']} -> {report['loadavg_end']}",
         f"{'config':<16}{'s/step':>9}{'img/s':>8}{'peak MB':>10}{'GFLOP':>9}{'%matmul':>9}"
-        f"{'depth ms':>10}{'MPI ms':>9}{'views/s':>9}{'clips/s':>9}",
+        f"{'depth ms':>10}{'MPI ms':>9}{'views/s':>9}{'clips/s':>9}{'shards':>8}",
     ]
     for name, r in report["configs"].items():
         t, i, d = r.get("train", {}), r.get("inference", {}), r.get("data", {})
@@ -378,12 +433,19 @@ def table(report: dict) -> str:
         cells = [
             t.get("step_s"), t.get("images_per_s"), t.get("peak_memory_mb"),
             flops / 1e9 if flops else None, 100 * ratio if ratio else None,
-            i.get("depth_ms"), i.get("mpi_build_ms"), i.get("views_per_s"), d.get("clips_per_s"),
+            i.get("depth_ms"), i.get("mpi_build_ms"), i.get("views_per_s"),
+            d.get("folders", {}).get("clips_per_s"), d.get("shards", {}).get("clips_per_s"),
         ]
-        widths = (9, 8, 10, 9, 9, 10, 9, 9, 9)
+        widths = (9, 8, 10, 9, 9, 10, 9, 9, 9, 8)
         lines.append(f"{name:<16}" + "".join(_cell(c, w) for c, w in zip(cells, widths)))
         for stage, split in t.get("stages", {}).items():
             lines.append(f"    {stage:<14}{split['forward_ms']:>10.1f} ms fwd{split['backward_ms']:>10.1f} ms bwd{100 * split['share']:>7.1f} %")
+        if "renderer" in r:
+            rr = r["renderer"]
+            lines.append(
+                f"    renderer fwd+bwd {rr['fwd_bwd_ms']:.1f} ms; bandwidth bound {rr['bandwidth_bound_ms']:.1f} ms "
+                f"(copy {rr['copy_gb_per_s']:.1f} GB/s): {rr['ratio_to_bound']:.1f}x the bound"
+            )
         if "error" in r:
             lines.append(f"    error: {r['error']}")
     return "\n".join(lines)
@@ -404,8 +466,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: OMP_NUM_THREADS or all cores)")
     p.add_argument("--override", action="append", default=[], help="Hydra override, e.g. model.mpi_decoder.plane_chunk=8")
-    p.add_argument("--parts", default="train,inference,data", help="any of train, inference, data")
+    p.add_argument("--parts", default="train,inference,renderer,data", help="any of train, inference, renderer, data")
     p.add_argument("--data-batches", type=int, default=10, help="timed batches of the data benchmark")
+    p.add_argument("--shards", type=Path, default=None, help="shards of the same data (default: convert into a temporary folder)")
     p.add_argument("--matmul-size", type=int, default=None, help="side of the reference matmul (CPU 2048, GPU 8192)")
     p.add_argument("--memory-limit-gb", type=float, default=None, help="address-space limit; a config over it reports an error")
     p.add_argument("--no-profile", action="store_true", help="skip the per-stage profile")
@@ -424,12 +487,14 @@ def run_config(bc: BenchConfig, args, device: torch.device) -> dict:
             result["train"] = bench_training(cfg, bc, args, device)
         if "inference" in parts:
             result["inference"] = bench_inference(cfg, bc, args, device)
+        if "renderer" in parts:
+            result["renderer"] = bench_renderer(bc, args, device)
     except (MemoryError, torch.OutOfMemoryError, RuntimeError) as error:
         if "memory" not in str(error).lower() and not isinstance(error, MemoryError):
             raise
         result["error"] = f"out of memory: {str(error).splitlines()[0][:200]}"
     if "data" in parts:
-        result["data"] = bench_data(cfg, args.data_batches)
+        result["data"] = bench_data(cfg, args.data_batches, args.shards)
     return result
 
 

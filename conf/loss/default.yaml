@@ -6,6 +6,7 @@ ssim_window: 7
 smooth: 0.01       # edge-aware smoothness of the rendered source disparity 1/D̂_s
 smooth_mono: 0.001 # edge-aware smoothness of the monocular disparity 1/D_s
 consist: 1.0       # calibration (i): |1/D_s - 1/D̂_s|
+consist_grad: scale # scale: L_consist reaches D_s only through its mean disparity (shape from reproj); both: every pixel
 reproj: 1.0        # calibration (ii): photometric reprojection of I_t into the source through D_s, T_s2t
 automask: true     # monodepth2 auto-masking of pixels better explained by no motion
 scale_decay: 1.0   # weight of decoder scale s is scale_decay^s

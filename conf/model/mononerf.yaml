@@ -7,6 +7,7 @@ num_scales: 4             # decoder scales rendered and supervised in training
 min_valid_planes: 2       # a target pixel counts in the loss when >= this many planes project inside the source
 source_blending: true     # visible plane colours come from the source image (decoder paints occluded parts)
 calibration: true         # auto scale calibration losses (consist + reproj); false = the ablation
+render_pose_grad: false   # rendering losses also train the pose encoder (forced on when calibration=false)
 max_bad_steps: 20         # consecutive non-finite steps (skipped) after which training stops
 depth_encoder:
   width: 1.0              # MnasNet width multiplier: 0.5, 0.75, 1.0, 1.3

@@ -26,7 +26,8 @@ class MonoNeRFModule(pl.LightningModule):
         loss: keyword arguments of ``LossWeights``.
         optimizer: partial optimizer config (``_target_`` + ``_partial_``), completed with the parameters.
         scheduler: optional partial LR scheduler config; stepped per epoch.
-        calibration: enable the auto scale calibration losses.
+        calibration: enable the auto scale calibration losses. Without them the rendering losses
+            train the pose encoder (``net.render_pose_grad`` is forced on).
         max_bad_steps: consecutive non-finite steps after which training stops.
 
     A step whose loss is non-finite on any process is skipped (``training_step`` returns None on
@@ -48,7 +49,10 @@ class MonoNeRFModule(pl.LightningModule):
     ):
         super().__init__()
         self.save_hyperparameters()
-        self.model = MonoNeRF(**_plain(net))
+        net = _plain(net)
+        if not calibration:
+            net["render_pose_grad"] = True  # no L_reproj: the rendering is the pose's only signal
+        self.model = MonoNeRF(**net)
         self.objective = MonoNeRFObjective(LossWeights(**_plain(loss)), calibration=calibration)
         self.val_psnr = PeakSignalNoiseRatio(data_range=1.0, dim=(1, 2, 3))
         self.val_psnr_copy = PeakSignalNoiseRatio(data_range=1.0, dim=(1, 2, 3))

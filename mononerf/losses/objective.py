@@ -10,9 +10,15 @@ from mononerf.losses.smoothness import edge_aware_smoothness
 from mononerf.images import resize_like
 
 
+CONSIST_GRADIENTS = ("scale", "both")
+
+
 @dataclass
 class LossWeights:
-    """Weights of the terms (see README, "Losses"). Scales s > 0 are weighted by ``scale_decay^s``."""
+    """Weights of the terms (see README, "Choices not fixed by the paper"). Scales s > 0 are weighted
+    by ``scale_decay^s``. ``consist_grad``: "scale" (default) lets ``L_consist`` reach the monocular
+    depth only through each image's mean disparity (its scale), "both" through every pixel; the MPI
+    gets the full gradient either way."""
 
     l1: float = 1.0
     ssim: float = 1.0
@@ -23,6 +29,22 @@ class LossWeights:
     reproj: float = 1.0
     automask: bool = True
     scale_decay: float = 1.0
+    consist_grad: str = "scale"
+
+    def __post_init__(self):
+        if self.consist_grad not in CONSIST_GRADIENTS:
+            raise ValueError(f"loss.consist_grad must be one of {CONSIST_GRADIENTS}, got {self.consist_grad!r}")
+
+
+def scale_only_gradient(depth: torch.Tensor) -> torch.Tensor:
+    """``depth`` (B,1,H,W) whose gradient reaches the network only through each image's mean disparity.
+
+    Forward value unchanged; backward: the shape of the monocular disparity is left to ``L_reproj``
+    and only its scale is calibrated against the MPI.
+    """
+    disp = 1.0 / depth
+    mean = disp.mean(dim=(1, 2, 3), keepdim=True)
+    return 1.0 / (disp.detach() * (mean / mean.detach()))
 
 
 class MonoNeRFObjective:
@@ -53,7 +75,10 @@ class MonoNeRFObjective:
             terms["smooth"] += sw * edge_aware_smoothness(disp_rendered, src_s) / 2**scale
             terms["smooth_mono"] += sw * edge_aware_smoothness(out["mono_disp"][scale], src_s) / 2**scale
             if self.calibration:
-                terms["consist"] += sw * inverse_depth_consistency(out["mono_depth"][scale], rs["depth"])
+                mono_depth = out["mono_depth"][scale]
+                if self.w.consist_grad == "scale":
+                    mono_depth = scale_only_gradient(mono_depth)
+                terms["consist"] += sw * inverse_depth_consistency(mono_depth, rs["depth"])
                 depth_full = 1.0 / resize_like(out["mono_disp"][scale], source.shape[-2:])
                 loss, selection = reprojection(
                     source, images[:, targets], depth_full, out["T_s2t"], K[:, s], self.w.automask

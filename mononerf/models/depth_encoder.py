@@ -11,6 +11,10 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 # indices of torchvision MNASNet.layers whose outputs are taken as features (strides 2, 4, 8, 16, 32)
 MNASNET_TAPS = (7, 8, 9, 11, 13)
 MNASNET_WIDTHS = {0.5: "mnasnet0_5", 0.75: "mnasnet0_75", 1.0: "mnasnet1_0", 1.3: "mnasnet1_3"}
+# torchvision builds MnasNet's BatchNorm layers with momentum 0.0003 (TensorFlow's 0.9997 decay):
+# after a few thousand steps the running statistics still mostly hold their initial values, so the
+# network in eval mode sees the wrong normalisation. PyTorch's default is used instead.
+BN_MOMENTUM = 0.1
 
 
 def disparity_to_depth(sigmoid: torch.Tensor, min_depth: float, max_depth: float) -> tuple[torch.Tensor, torch.Tensor]:
@@ -30,6 +34,9 @@ class MnasNetBackbone(nn.Module):
         builder = getattr(torchvision.models, MNASNET_WIDTHS[width])
         weights = "DEFAULT" if pretrained else None
         self.layers = builder(weights=weights).layers[: MNASNET_TAPS[-1] + 1]
+        for module in self.layers.modules():
+            if isinstance(module, nn.BatchNorm2d):
+                module.momentum = BN_MOMENTUM
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         with torch.no_grad():

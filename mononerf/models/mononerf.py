@@ -32,6 +32,10 @@ class MonoNeRF(nn.Module):
         source_blending: plane colour = ``A_i·I_s + (1 − A_i)·c_i`` with ``A_i`` the source-view
             transmittance in front of plane i: visible content keeps the input image's colour and the
             decoder paints only what the source does not see.
+        render_pose_grad: whether the rendering losses also train the pose encoder. Off by default:
+            the pose is learnt from ``L_reproj`` and the MPI is rendered with it as a constant
+            (README, "Choices not fixed by the paper"); ``MonoNeRFModule`` turns it on when the
+            calibration is off, since then the rendering is the only signal the pose gets.
         depth_encoder, pose_encoder, mpi_decoder: keyword arguments of the sub-networks.
     """
 
@@ -46,11 +50,13 @@ class MonoNeRF(nn.Module):
         mpi_decoder: dict | None = None,
         min_valid_planes: int = 2,
         source_blending: bool = True,
+        render_pose_grad: bool = False,
     ):
         super().__init__()
         self.num_planes, self.min_depth, self.max_depth = num_planes, min_depth, max_depth
         self.num_scales, self.min_valid_planes = num_scales, min_valid_planes
         self.source_blending = source_blending
+        self.render_pose_grad = render_pose_grad
         self.depth_encoder = DepthEncoder(
             num_scales=num_scales, min_depth=min_depth, max_depth=max_depth, **(depth_encoder or {})
         )
@@ -114,6 +120,7 @@ class MonoNeRF(nn.Module):
 
         out = {"mono_disp": enc["disp"], "mono_depth": enc["depth"], "source": [], "target": []}
         K_t = K[:, targets].flatten(0, 1)
+        T_render = T if self.render_pose_grad else T.detach()
         for scale, mpi in enumerate(mpis):
             f = 1.0 / 2**scale
             Ks_scaled, Kt_scaled = scale_intrinsics(K_s, f), scale_intrinsics(K_t, f)
@@ -124,7 +131,7 @@ class MonoNeRF(nn.Module):
                 disparity=mpi.disparity.repeat_interleave(M, 0),
             )
             out["target"].append(
-                render_target(repeated, Ks_scaled.repeat_interleave(M, 0), Kt_scaled, T, self.min_valid_planes)
+                render_target(repeated, Ks_scaled.repeat_interleave(M, 0), Kt_scaled, T_render, self.min_valid_planes)
             )
         out.update(
             T_s2t=T.view(B, M, 4, 4),

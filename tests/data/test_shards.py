@@ -86,3 +86,12 @@ def test_not_a_shard_folder_is_a_clear_error(tmp_path, synthetic_root):
     (tmp_path / "meta.json").write_text(json.dumps({"format": "mononerf-clips-1", "complete": False}))
     with pytest.raises(ValueError, match="did not finish"):
         ShardDataModule(str(tmp_path))
+
+
+def test_train_py_trains_from_shards(shards, tmp_path):
+    from test_train import run_train
+
+    run_train("debug=smoke", "trainer=cpu", "data=shards", f"data.root={shards}", f"paths.log_dir={tmp_path}",
+              "run_name=shards", "eval_tasks=[]")
+    checkpoint = torch.load(tmp_path / "train" / "shards" / "checkpoints" / "last.ckpt", weights_only=False)
+    assert checkpoint["global_step"] == 2

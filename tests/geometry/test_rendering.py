@@ -99,3 +99,30 @@ def test_planes_behind_target_camera_contribute_nothing():
     out = render_target(mpi, Kp, Kp, T)
     assert out["opacity"].abs().max() == 0
     assert out["mask"].max() == 0
+
+
+def test_mpi_from_ground_truth_depth_renders_the_target_with_the_data_pose(synthetic_root):
+    """Pins the renderer to the data layer's convention: an MPI holding the source frame on the plane
+    nearest its GT depth, rendered with T_s2t = inv(c2w_t) @ c2w_s, matches the real target frame
+    better than with the inverse pose or no motion."""
+    from datamodules.datamodule import VideoDataModule
+    from mononerf.geometry.planes import plane_disparities
+
+    dm = VideoDataModule(kind="re10k", root=str(synthetic_root), image_size=(64, 64), num_workers=0)
+    dm.setup("fit")
+    errors = []
+    for index in range(0, len(dm.datasets["train"]), 4):
+        sample = dm.datasets["train"][index]
+        images, K, c2w, depth = sample["images"], sample["K"], sample["c2w"], sample["depth"]
+        disparity = plane_disparities(1, 32, 0.2, 20.0, False, "cpu")
+        nearest = ((1.0 / depth[1].clamp_min(0.2))[None] - disparity[0, :, None, None, None]).abs().argmin(0)
+        sigma = torch.zeros(1, 32, 1, 64, 64).scatter_(1, nearest[None, None], 1e3)
+        mpi = MPI(rgb=images[1][None, None].expand(1, 32, 3, 64, 64), sigma=sigma, disparity=disparity)
+        T_s2t = torch.linalg.inv(c2w[2]) @ c2w[1]
+        per_pose = []
+        for T in (T_s2t, torch.linalg.inv(T_s2t), torch.eye(4)):
+            out = render_target(mpi, K[1][None], K[2][None], T[None])
+            per_pose.append(((out["rgb"][0] - images[2]).abs() * out["mask"][0]).sum() / (3 * out["mask"][0].sum()))
+        errors.append(torch.stack(per_pose))
+    data_pose, inverse, identity = torch.stack(errors).mean(0)
+    assert data_pose < 0.6 * inverse and data_pose < 0.6 * identity, (data_pose, inverse, identity)

@@ -96,3 +96,16 @@ def test_plane_conditioned_conv_equals_concatenated_conv():
     naive = F.elu(layer.conv(naive_in))  # nn.Conv2d with padding_mode="reflect"
     assert isinstance(layer.conv, nn.Conv2d) and layer.conv.padding_mode == "reflect"
     assert torch.allclose(layer(x, shared, pe), naive, atol=1e-10)
+
+
+def test_depth_encoder_batchnorm_uses_pytorch_momentum():
+    """torchvision builds MnasNet with BatchNorm momentum 0.0003, which leaves the eval-mode
+    statistics near their initial values for thousands of steps; the depth encoder resets it."""
+    import torchvision
+
+    from mononerf.models.depth_encoder import BN_MOMENTUM, DepthEncoder
+
+    stock = [m.momentum for m in torchvision.models.mnasnet0_5().modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert stock and max(stock) < 1e-3  # what is being corrected
+    ours = [m.momentum for m in DepthEncoder(width=0.5).modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert len(ours) > 40 and set(ours) == {BN_MOMENTUM} and BN_MOMENTUM == 0.1

@@ -7,6 +7,7 @@ import torch
 from mononerf.geometry.poses import relative_pose
 from mononerf.losses.calibration import reprojection
 from mononerf.lit.module import MonoNeRFModule
+from mononerf.losses.objective import LossWeights, scale_only_gradient
 
 ADAM = {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-3}
 
@@ -31,6 +32,36 @@ def test_gradients_reach_all_three_networks(clip_batch):
         assert grads and sum(grads) > 0
 
 
+def pose_gradient(module, batch, terms_to_use) -> float:
+    module.zero_grad()
+    terms = module.objective(batch, module.model(batch))
+    sum(terms[k] for k in terms_to_use).backward()
+    return sum(float(p.grad.abs().sum()) for p in module.model.pose_encoder.parameters() if p.grad is not None)
+
+
+def test_pose_is_learnt_from_reprojection_and_from_rendering_only_without_calibration(clip_batch):
+    on = small_module(True)
+    assert pose_gradient(on, clip_batch, ["l1", "ssim"]) == 0.0
+    assert pose_gradient(on, clip_batch, ["reproj"]) > 0.0
+    off = small_module(False)
+    assert pose_gradient(off, clip_batch, ["l1", "ssim"]) > 0.0
+
+
+def test_consistency_calibrates_only_the_scale_of_the_monocular_depth():
+    disp = (torch.rand(2, 1, 5, 6) + 0.2).requires_grad_()
+    depth = 1.0 / disp
+    calibrated = scale_only_gradient(depth)
+    assert torch.allclose(calibrated, depth)
+    weights = torch.rand(2, 1, 5, 6)
+    (weights / calibrated).sum().backward()
+    grad = disp.grad.flatten(1)
+    assert (grad.abs() > 0).all()
+    assert torch.allclose(grad, grad[:, :1].expand_as(grad))  # one value per image: its scale
+    full = disp.detach().clone().requires_grad_()
+    (weights / (1.0 / full)).sum().backward()
+    assert not torch.allclose(full.grad.flatten(1), full.grad.flatten(1)[:, :1].expand_as(grad))
+
+
 def test_calibration_off_removes_exactly_consist_and_reproj(clip_batch):
     on, off = small_module(True), small_module(False)
     torch.manual_seed(1)
@@ -41,6 +72,11 @@ def test_calibration_off_removes_exactly_consist_and_reproj(clip_batch):
     assert t_off["consist"] == 0 and t_off["reproj"] == 0
     for key in ("l1", "ssim", "smooth", "smooth_mono"):
         assert torch.allclose(t_on[key], t_off[key]), key
+
+
+def test_unknown_consistency_gradient_is_refused():
+    with pytest.raises(ValueError, match="loss.consist_grad"):
+        LossWeights(consist_grad="mono")
 
 
 def test_ground_truth_depth_and_pose_give_near_zero_reprojection(clip_batch):
