@@ -74,3 +74,11 @@ def test_bad_config_stops_with_one_clear_line(synthetic_root, tmp_path):
         cwd=ROOT, capture_output=True, text=True,
     )
     assert "data.image_size must be [H, W] with positive multiples of 32" in proc.stderr
+
+
+def test_last_checkpoint_holds_the_final_step(synthetic_root, tmp_path):
+    run_train(*tiny(tmp_path, synthetic_root, "run_name=final", "trainer.max_epochs=-1", "trainer.max_steps=3",
+                    "callbacks.checkpoint.every_n_train_steps=2", "eval_tasks=[]"))
+    checkpoints = tmp_path / "train" / "final" / "checkpoints"
+    assert torch.load(checkpoints / "last.ckpt", weights_only=False)["global_step"] == 3
+    assert sorted(p.name for p in checkpoints.glob("step*.ckpt")) == ["step0000002.ckpt"]

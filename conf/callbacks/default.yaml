@@ -14,6 +14,8 @@ image_grid:
   _target_: mononerf.lit.callbacks.ImageGridLogger
   every_n_steps: 200
   max_items: 4
+final_checkpoint:    # last.ckpt holds the final step, also when it is not a multiple of every_n_train_steps
+  _target_: mononerf.lit.callbacks.FinalCheckpoint
 preemption:          # SIGTERM (cluster pre-emption) saves last.ckpt before exiting
   _target_: mononerf.lit.callbacks.PreemptionCheckpoint
 rng_state:           # checkpoints carry the RNG states: a resumed run equals an uninterrupted one

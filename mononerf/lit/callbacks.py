@@ -70,6 +70,21 @@ class PreemptionCheckpoint(pl.Callback):
         rank_zero_info(f"SIGTERM: saved {path} at step {trainer.global_step}; resume with ckpt_path=last")
 
 
+class FinalCheckpoint(pl.Callback):
+    """Saves ``last.ckpt`` when training ends, unless the periodic checkpoint callback has just saved
+    that step: with ``every_n_train_steps`` it saves nothing at the end of training, and the
+    evaluation after training (and a later resume) would otherwise read a state up to
+    ``every_n_train_steps − 1`` steps old."""
+
+    def on_train_end(self, trainer, pl_module):
+        checkpoint = trainer.checkpoint_callback
+        if checkpoint is None or trainer.global_step == 0:
+            return
+        if getattr(checkpoint, "_last_global_step_saved", None) == trainer.global_step:
+            return
+        trainer.save_checkpoint(Path(checkpoint.dirpath) / f"{checkpoint.CHECKPOINT_NAME_LAST}{checkpoint.FILE_EXTENSION}")
+
+
 class RNGStateCheckpoint(pl.Callback):
     """Makes a resumed run draw the same random numbers as an uninterrupted one.
 
