@@ -10,17 +10,19 @@ from datamodules.errors import FrameReadError
 JPEG_START, JPEG_END = b"\xff\xd8", b"\xff\xd9"
 
 
-def _check_jpeg_complete(path: str | Path) -> None:
-    """Raise ``FrameReadError`` for a JPEG cut short: OpenCV decodes those without an error,
-    filling the missing part with grey. A complete JPEG ends with the end-of-image marker
-    (trailing zero padding allowed)."""
+def _check_jpeg_complete(head: bytes, tail: bytes, name) -> None:
+    """Raise ``FrameReadError`` for a JPEG cut short (``head``: its first bytes, ``tail``: its last
+    64): OpenCV decodes those without an error, filling the missing part with grey. A complete JPEG
+    ends with the end-of-image marker (trailing zero padding allowed)."""
+    if head[:2] == JPEG_START and not tail.rstrip(b"\0").endswith(JPEG_END):
+        raise FrameReadError(f"{name}: truncated JPEG (no end-of-image marker)")
+
+
+def _check_jpeg_file(path: str | Path) -> None:
     with open(path, "rb") as f:
-        if f.read(2) != JPEG_START:
-            return
+        head = f.read(2)
         f.seek(max(f.seek(0, 2) - 64, 0))
-        tail = f.read().rstrip(b"\0")
-    if not tail.endswith(JPEG_END):
-        raise FrameReadError(f"{path}: truncated JPEG (no end-of-image marker)")
+        _check_jpeg_complete(head, f.read(), path)
 
 
 def _imread(path: str | Path, flags: int) -> np.ndarray:
@@ -30,7 +32,7 @@ def _imread(path: str | Path, flags: int) -> np.ndarray:
         raise FrameReadError(f"cannot decode {path}: {err}") from None
     if array is None:
         raise FrameReadError(f"cannot read {path}: missing, unreadable or not an image")
-    _check_jpeg_complete(path)
+    _check_jpeg_file(path)
     return array
 
 
@@ -44,6 +46,7 @@ def decode_rgb(data: bytes, name: str) -> np.ndarray:
     array = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
     if array is None:
         raise FrameReadError(f"cannot decode {name}: not an image")
+    _check_jpeg_complete(data[:2], data[-64:], name)
     return cv2.cvtColor(array, cv2.COLOR_BGR2RGB)
 
 

@@ -52,9 +52,11 @@ def clip_record(dataset: ClipDataset, index: int) -> dict | None:
     try:
         images = []
         for frame in frames:
-            sequence.read_image(frame)  # the folder reader's checks (unreadable, truncated JPEG)
-            images.append(Path(sequence.image_paths[frame]).read_bytes())
-    except FrameReadError as err:
+            path = sequence.image_paths[frame]
+            data = Path(path).read_bytes()
+            decode_rgb(data, path)  # the folder reader's checks: unreadable, truncated JPEG
+            images.append(data)
+    except (FrameReadError, OSError) as err:
         warnings.warn(f"{err}; clip of {sequence.name} not packed", DataWarning, stacklevel=2)
         return None
     return {

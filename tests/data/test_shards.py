@@ -53,7 +53,7 @@ def test_streaming_loader_resumes_mid_epoch(shards, workers):
     dm = ShardDataModule(str(shards), image_size=SIZE, batch_size=2, num_workers=workers, seed=5)
     full = [batch_keys(b) for b in dm.train_dataloader()]
     flat = [k for b in full for k in b]
-    assert len(flat) == len(set(flat)) == ShardClips(shards / "train", SIZE).__len__()  # one pass, each clip once
+    assert len(flat) == len(set(flat)) == len(ShardClips(shards / "train", SIZE))  # one pass, each clip once
 
     interrupted = dm.train_dataloader()
     seen = []
