@@ -13,7 +13,11 @@ def to_float32(value):
     if torch.is_tensor(value):
         return value.float() if value.dtype in HALF else value
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return dataclasses.replace(value, **{f.name: to_float32(getattr(value, f.name)) for f in dataclasses.fields(value)})
+        fields = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
+        cast = {name: to_float32(v) for name, v in fields.items()}
+        if all(cast[name] is fields[name] for name in fields):
+            return value  # unchanged: keep the object (and what it has cached)
+        return dataclasses.replace(value, **cast)
     if isinstance(value, (list, tuple)):
         return type(value)(to_float32(v) for v in value)
     return value

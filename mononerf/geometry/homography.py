@@ -16,6 +16,20 @@ from mononerf.geometry.intrinsics import invert_intrinsics, pixel_grid
 from mononerf.geometry.poses import invert_rigid
 
 
+def plane_homography_parts(K_src: torch.Tensor, K_tgt: torch.Tensor, T_s2t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The plane homography is affine in the plane's disparity: ``H(d) = P + d Q``.
+
+    ``(1 − d nᵀt) R + d t nᵀR = R + d (t nᵀR − (nᵀt) R)``, so ``P = K_s R K_t⁻¹`` and
+    ``Q = K_s (t nᵀR − (nᵀt) R) K_t⁻¹``. Args as ``plane_homography_t2s``; returns (B, 3, 3) each.
+    """
+    T_t2s = invert_rigid(T_s2t)
+    rot, trans = T_t2s[:, :3, :3], T_t2s[:, :3, 3]  # (B,3,3), (B,3)
+    t_nR = trans[:, :, None] * rot[:, 2:3, :]  # t nᵀR
+    n_t = trans[:, 2, None, None]  # nᵀt
+    K_inv = invert_intrinsics(K_tgt)
+    return K_src @ rot @ K_inv, K_src @ (t_nR - n_t * rot) @ K_inv
+
+
 def plane_homography_t2s(
     K_src: torch.Tensor, K_tgt: torch.Tensor, T_s2t: torch.Tensor, disparity: torch.Tensor
 ) -> torch.Tensor:
@@ -26,28 +40,25 @@ def plane_homography_t2s(
         T_s2t: (B, 4, 4) source→target pose.
         disparity: (B, D) plane disparities (1 / depth in the source frame).
     Returns:
-        (B, D, 3, 3) homographies ``x_s ~ H x_t`` (unnormalised homogeneous scale).
+        (B, D, 3, 3) homographies ``x_s ~ H x_t`` (unnormalised homogeneous scale: the third
+        coordinate of ``H x_t`` is ``nᵀR K_t⁻¹ x_t`` for every plane, ``target_ray_plane_factors``).
     """
-    T_t2s = invert_rigid(T_s2t)
-    rot, trans = T_t2s[:, :3, :3], T_t2s[:, :3, 3]  # (B,3,3), (B,3)
-    d = disparity[..., None, None]  # (B,D,1,1)
-    n_t = trans[:, 2][:, None, None, None]  # nᵀt, (B,1,1,1)
-    t_nR = trans[:, :, None] * rot[:, 2:3, :]  # t nᵀR, (B,3,3)
-    middle = (1.0 - d * n_t) * rot[:, None] + d * t_nR[:, None]
-    return K_src[:, None] @ middle @ invert_intrinsics(K_tgt)[:, None]
+    P, Q = plane_homography_parts(K_src, K_tgt, T_s2t)
+    return P[:, None] + disparity[..., None, None] * Q[:, None]
 
 
-def plane_depth_along_target_rays(
+def target_ray_plane_factors(
     K_tgt: torch.Tensor, T_s2t: torch.Tensor, disparity: torch.Tensor, height: int, width: int, eps: float = 1e-6
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Where each target ray meets each source plane.
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Where each target ray meets each source plane, as a per-plane and a per-pixel factor.
 
     Target ray ``X_t = λ K_t⁻¹ x_t`` meets plane ``nᵀ(R X_t + t) = 1/d`` at
     ``λ = (1/d − nᵀt) / (nᵀR K_t⁻¹ x_t)``; ``λ`` is the target-camera z of the hit.
 
     Returns:
-        z: (B, D, H, W) target-frame depth of the intersection (≤ 0 when behind the camera or missed).
-        ray_norm: (B, 1, H, W) ``‖K_t⁻¹ x_t‖``, converting z differences to distances along the ray.
+        numer: (B, D) ``1/d_i − nᵀt``; denom: (B, H·W) ``nᵀR K_t⁻¹ x_t`` (|denom| ≥ eps), so that
+        ``z = numer / denom``; ray_norm: (B, H·W) ``‖K_t⁻¹ x_t‖``, converting z differences to
+        distances along the ray.
     """
     T_t2s = invert_rigid(T_s2t)
     rot, trans = T_t2s[:, :3, :3], T_t2s[:, :3, 3]
@@ -56,6 +67,19 @@ def plane_depth_along_target_rays(
     denom = (rot[:, 2:3, :] @ rays).squeeze(1)  # (B,HW)
     denom = torch.where(denom.abs() < eps, torch.full_like(denom, eps), denom)
     numer = 1.0 / disparity - trans[:, 2:3]  # (B,D)
+    ray_norm = rays.square().sum(1).sqrt()  # Tensor.norm(dim=1) is an order of magnitude slower on CPU
+    return numer, denom, ray_norm
+
+
+def plane_depth_along_target_rays(
+    K_tgt: torch.Tensor, T_s2t: torch.Tensor, disparity: torch.Tensor, height: int, width: int, eps: float = 1e-6
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``target_ray_plane_factors`` as images.
+
+    Returns:
+        z: (B, D, H, W) target-frame depth of the intersection (≤ 0 when behind the camera or missed).
+        ray_norm: (B, 1, H, W).
+    """
+    numer, denom, ray_norm = target_ray_plane_factors(K_tgt, T_s2t, disparity, height, width, eps)
     z = numer[:, :, None] / denom[:, None, :]
-    ray_norm = rays.norm(dim=1)
     return z.view(-1, disparity.shape[1], height, width), ray_norm.view(-1, 1, height, width)

@@ -38,3 +38,12 @@ def pixels_to_grid_sample(xy: torch.Tensor, height: int, width: int) -> torch.Te
     """Map pixel coordinates (…, 2) to ``grid_sample(align_corners=False)`` coordinates in [−1, 1]."""
     size = torch.tensor([width, height], device=xy.device, dtype=xy.dtype)
     return (2.0 * xy + 1.0) / size - 1.0
+
+
+def grid_sample_normalisation(height: int, width: int, like: torch.Tensor) -> torch.Tensor:
+    """(3, 3) matrix taking homogeneous pixel coordinates to ``pixels_to_grid_sample`` coordinates."""
+    out = torch.zeros(3, 3, device=like.device, dtype=like.dtype)
+    out[0, 0], out[0, 2] = 2.0 / width, 1.0 / width - 1.0
+    out[1, 1], out[1, 2] = 2.0 / height, 1.0 / height - 1.0
+    out[2, 2] = 1.0
+    return out

@@ -6,19 +6,27 @@ warped to the target with its plane-induced homography (one batched ``grid_sampl
 planes), each target ray meets the planes at analytically known distances, and the samples are
 composited with ``w_i = exp(−Σ_{j<i} σ_j δ_j) (1 − exp(−σ_i δ_i))``, computed in log space.
 Rendering always runs in float32 (or float64), also under autocast.
+
+When every plane lies in front of the target camera for every pixel (any pose a video clip
+produces), the target depth of plane ``i`` at pixel ``p`` is ``z = a_i / c_p`` (a per-plane times a
+per-pixel factor), so ``σδ = σ_warped · |a_{i+1} − a_i| · ‖K⁻¹x_p‖ / c_p`` and the per-pixel factor
+is applied once to the running sums instead of forming ``z`` and ``δ`` for every plane and pixel
+(``composite_separable``); otherwise ``composite`` takes the general per-sample form.
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 import torch.nn.functional as F
 
-from mononerf.geometry.homography import plane_depth_along_target_rays, plane_homography_t2s
-from mononerf.geometry.intrinsics import invert_intrinsics, pixel_grid, pixels_to_grid_sample
+from mononerf.geometry.homography import plane_homography_parts, target_ray_plane_factors
+from mononerf.geometry.intrinsics import grid_sample_normalisation, invert_intrinsics, pixel_grid
 from mononerf.precision import full_precision
 
 LAST_DELTA = 1e3  # distance assigned to the farthest plane, so its sample is opaque
 EPS = 1e-6
+LOG_T_MIN = -80.0  # transmittances below e^-80 ≈ 1.8e-35 are computed as e^-80 (see ``transmittance_from_log``)
 
 
 @dataclass
@@ -36,19 +44,64 @@ class MPI:
     def size(self) -> tuple[int, int]:
         return self.rgb.shape[-2], self.rgb.shape[-1]
 
+    @cached_property
+    def rgba(self) -> torch.Tensor:
+        """(B, D, 4, H, W) RGB and σ in one tensor, the layout the warp samples (kept for re-renders)."""
+        return torch.cat([self.rgb, self.sigma], dim=2)
 
-def transmittance(optical: torch.Tensor) -> torch.Tensor:
-    """``T_i = exp(−Σ_{j<i} o_j)`` for i = 0 … D along dim 1 of (B, D, …) optical depths: (B, D+1, …).
 
-    The sums run plane by plane: ``torch.cumsum`` along a dimension that is not the innermost one
-    is an unvectorised strided loop on CPU, an order of magnitude slower.
+def transmittance(sigma: torch.Tensor, deltas, scale: torch.Tensor | float = 1.0) -> torch.Tensor:
+    """``T_i = exp(−scale · Σ_{j<i} σ_j δ_j)`` for i = 0 … D: (B, D+1, …).
+
+    Args:
+        sigma: (B, D, …) densities; deltas: D tensors or numbers (one per plane, broadcastable to
+            ``sigma[:, i]``);
+        scale: broadcastable to ``sigma[:, i]``, a per-ray factor of every δ (``composite_separable``).
+
+    The sums run plane by plane (``torch.cumsum`` along a dimension that is not the innermost one is
+    an unvectorised strided loop on CPU, an order of magnitude slower). Transmittances below
+    e^LOG_T_MIN ≈ 1.8e-35 are computed as that: behind opaque content the log-transmittance
+    reaches −10³ and below, and on CPU ``exp`` of an argument under −87 (where float32
+    underflows) takes a slow path whose denormal results slow every later product, 10–100× per
+    element. No output changes beyond rounding.
     """
-    running = torch.zeros_like(optical[:, 0])
+    deltas = [torch.as_tensor(d, dtype=sigma.dtype, device=sigma.device) for d in deltas]
+    if not _records_graph(sigma, *deltas, scale):  # in place: no (B, D+1, …) stack and temporaries
+        log_t = sigma.new_empty(sigma.shape[0], sigma.shape[1] + 1, *sigma.shape[2:])
+        log_t[:, 0] = 0.0
+        for i, (plane, delta) in enumerate(zip(sigma.unbind(1), deltas)):
+            torch.addcmul(log_t[:, i], plane, delta, value=-1.0, out=log_t[:, i + 1])
+        return log_t.mul_(scale).clamp_min_(LOG_T_MIN).exp_()
+    running = torch.zeros_like(sigma[:, 0])
     sums = [running]
-    for plane in optical.unbind(1):
-        running = running - plane
+    for plane, delta in zip(sigma.unbind(1), deltas):
+        running = torch.addcmul(running, plane, delta, value=-1.0)
         sums.append(running)
-    return torch.exp(torch.stack(sums, 1))
+    return torch.exp((torch.stack(sums, 1) * scale).clamp_min(LOG_T_MIN))
+
+
+def _records_graph(*values) -> bool:
+    """Whether autograd records operations on these tensors (numbers ignored)."""
+    return torch.is_grad_enabled() and any(torch.is_tensor(v) and v.requires_grad for v in values)
+
+
+def _weights(T: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sample weights ``T_i − T_{i+1} = T_i (1 − exp(−σ_i δ_i))`` (B, D, …) and opacity ``Σ w = 1 − T_D``."""
+    return T[:, :-1] - T[:, 1:], 1.0 - T[:, -1]
+
+
+def sum_over_planes(weights: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    """``(weights * values).sum(1)`` for (B, D, 1, …) weights and (B, D, C, …) values: (B, C, …).
+
+    Without autograd the planes are accumulated one by one (no (B, D, C, …) temporary: twice as fast
+    on CPU); with it, the product form keeps the backward pass to two whole-tensor products.
+    """
+    if _records_graph(weights, values):
+        return (weights * values).sum(1)
+    out = torch.zeros_like(values[:, 0])
+    for w, v in zip(weights.unbind(1), values.unbind(1)):
+        out.addcmul_(w, v)
+    return out
 
 
 @full_precision
@@ -62,13 +115,33 @@ def composite(rgb: torch.Tensor, sigma: torch.Tensor, z: torch.Tensor, ray_norm:
         dict with ``rgb`` (B,3,H,W), ``depth`` (B,1,H,W) (weight-normalised z), ``opacity``
         (B,1,H,W) (Σ w), ``weights`` (B,D,1,H,W).
     """
-    delta = (z[:, 1:] - z[:, :-1]).abs() * ray_norm
-    delta = torch.cat([delta, torch.full_like(delta[:, :1], LAST_DELTA)], dim=1)
-    T = transmittance(sigma * delta)
-    weights = T[:, :-1] - T[:, 1:]  # T_i (1 − exp(−σ_i δ_i))
-    opacity = 1.0 - T[:, -1]  # Σ w_i
-    out_rgb = (weights * rgb).sum(1)
-    depth = (weights * z).sum(1) / opacity.clamp_min(EPS)
+    deltas = [*((z[:, 1:] - z[:, :-1]).abs() * ray_norm).unbind(1), LAST_DELTA]
+    weights, opacity = _weights(transmittance(sigma, deltas))
+    out_rgb = sum_over_planes(weights, rgb)
+    depth = sum_over_planes(weights, z) / opacity.clamp_min(EPS)
+    return {"rgb": out_rgb, "depth": depth, "opacity": opacity, "weights": weights}
+
+
+@full_precision
+def composite_separable(
+    rgb: torch.Tensor, sigma: torch.Tensor, numer: torch.Tensor, denom: torch.Tensor, ray_norm: torch.Tensor
+) -> dict:
+    """``composite`` for samples at camera z ``numer_i / denom_p``, all of them in front of the camera.
+
+    Args:
+        rgb: (B, D, 3, H, W); sigma: (B, D, 1, H, W); numer: (B, D) positive, increasing or
+        decreasing; denom, ray_norm: (B, H·W) positive (``target_ray_plane_factors``).
+    Returns:
+        the outputs of ``composite`` for ``z = numer / denom``, equal to it up to rounding.
+    """
+    B, D, _, height, width = rgb.shape
+    scale = (ray_norm / denom).view(B, 1, height, width)  # δ_i = |Δnumer_i| · scale
+    gaps = (numer[:, 1:] - numer[:, :-1]).abs().view(B, D - 1, 1, 1, 1)
+    deltas = [*gaps.unbind(1), LAST_DELTA / scale]  # the farthest plane's δ is LAST_DELTA, unscaled
+    weights, opacity = _weights(transmittance(sigma, deltas, scale[:, None]))
+    out_rgb = sum_over_planes(weights, rgb)
+    weighted_numer = torch.einsum("bd,bdp->bp", numer, weights.view(B, D, -1)).view(B, 1, height, width)
+    depth = weighted_numer / denom.view(B, 1, height, width) / opacity.clamp_min(EPS)
     return {"rgb": out_rgb, "depth": depth, "opacity": opacity, "weights": weights}
 
 
@@ -79,8 +152,8 @@ def source_transmittance(mpi: MPI) -> torch.Tensor:
     view is ignored: the result only weights a colour blend). Returns (B, D, 1, H, W).
     """
     depth = 1.0 / mpi.disparity
-    delta = torch.cat([depth[:, 1:] - depth[:, :-1], torch.full_like(depth[:, :1], LAST_DELTA)], dim=1)
-    return transmittance(mpi.sigma * delta[:, :, None, None, None])[:, :-1]
+    deltas = [*(depth[:, 1:] - depth[:, :-1]).view(*depth.shape[:1], -1, 1, 1, 1).unbind(1), LAST_DELTA]
+    return transmittance(mpi.sigma, deltas)[:, :-1]
 
 
 @full_precision
@@ -119,24 +192,68 @@ def render_target(
     """
     B, D = mpi.disparity.shape
     height, width = mpi.size
-    H_t2s = plane_homography_t2s(K_src, K_tgt, T_s2t, mpi.disparity)  # (B,D,3,3)
-    pix = pixel_grid(height, width, device=K_tgt.device, dtype=K_tgt.dtype)  # (3,HW)
-    src = H_t2s @ pix  # (B,D,3,HW)
-    w = src[:, :, 2]
-    w = w.masked_fill(w.abs() < EPS, EPS)
-    x, y = src[:, :, 0] / w, src[:, :, 1] / w  # (B,D,HW) source pixel coordinates
-    inside = (x > -1) & (x < width) & (y > -1) & (y < height)
-    xy = torch.stack([x, y]).movedim(0, -1)  # planar (x plane, y plane) memory: vectorised arithmetic
-    grid = pixels_to_grid_sample(xy, height, width).view(B * D, height, width, 2)
+    numer, denom, ray_norm = target_ray_plane_factors(K_tgt, T_s2t, mpi.disparity, height, width)
+    # Plane i's homography is P + d_i Q and its homogeneous scale is denom for every plane, so the
+    # source grid_sample coordinates of target pixel p are u_p + d_i v_p.
+    P, Q = plane_homography_parts(K_src, K_tgt, T_s2t)
+    to_grid = grid_sample_normalisation(height, width, K_src)[:2]
+    rays = pixel_grid(height, width, device=K_tgt.device, dtype=K_tgt.dtype) / denom[:, None]  # (B, 3, HW)
+    u, v = ((to_grid @ M @ rays).transpose(1, 2) for M in (P, Q))  # (B, HW, 2)
+    grid = torch.addcmul(u[:, None], mpi.disparity[:, :, None, None], v[:, None])  # (B, D, HW, 2)
+    warped = F.grid_sample(
+        mpi.rgba.view(B * D, 4, height, width),
+        grid.view(B * D, height, width, 2),
+        mode="bilinear",
+        padding_mode="border",
+        align_corners=False,
+    ).view(B, D, 4, height, width)
 
-    planes = torch.cat([mpi.rgb, mpi.sigma], dim=2).view(B * D, 4, height, width)
-    warped = F.grid_sample(planes, grid, mode="bilinear", padding_mode="border", align_corners=False)
-    warped = warped.view(B, D, 4, height, width)
-
-    z, ray_norm = plane_depth_along_target_rays(K_tgt, T_s2t, mpi.disparity, height, width)
-    in_front = (z > 0).unsqueeze(2)
-    sigma = warped[:, :, 3:] * in_front  # planes behind the target camera contribute nothing
-    out = composite(warped[:, :, :3], sigma, z.clamp_min(EPS).unsqueeze(2), ray_norm.unsqueeze(1))
-    valid_planes = (inside & in_front.view(B, D, -1)).sum(1).view(B, 1, height, width)
+    if bool((numer.amin(1) > EPS * denom.amax(1)).all() and (denom > 0).all()):  # every z ≥ EPS
+        out = composite_separable(warped[:, :, :3], warped[:, :, 3:], numer, denom, ray_norm)
+    else:
+        z = (numer[:, :, None] / denom[:, None, :]).view(B, D, 1, height, width)
+        sigma = warped[:, :, 3:] * (z > 0)  # planes behind the target camera contribute nothing
+        out = composite(warped[:, :, :3], sigma, z.clamp_min(EPS), ray_norm.view(B, 1, 1, height, width))
+    valid_planes = count_valid_planes(u, v, mpi.disparity, denom, T_s2t, (height, width)).view(B, 1, height, width)
     out["mask"] = (valid_planes >= min_valid_planes).to(out["rgb"].dtype)
     return out
+
+
+def count_valid_planes(
+    u: torch.Tensor, v: torch.Tensor, disparity: torch.Tensor, denom: torch.Tensor, T_s2t: torch.Tensor, size: tuple[int, int]
+) -> torch.Tensor:
+    """Per target pixel, how many planes project inside the source image and lie in front of the target camera.
+
+    Both conditions are intervals of the (positive) plane disparity d, solved per pixel instead of
+    tested per plane and pixel:
+    - inside: pixel x ∈ (−1, W) ⇔ grid x ∈ (−1 − 1/W, 1 + 1/W), and grid = u + d v is affine in d;
+    - in front: z = (1/d − t_z) / denom > 0 ⇔ sign(denom) (1 − d t_z) > 0, with t_z the z of the
+      target→source translation.
+
+    Args:
+        u, v: (B, HW, 2) grid coordinates ``u + d v``; disparity: (B, D); denom: (B, HW);
+        T_s2t: (B, 4, 4); size: (height, width) of the source image.
+    Returns:
+        (B, HW) counts.
+    """
+    height, width = size
+    u, v = u.detach(), v.detach()
+    bound = torch.tensor([1.0 + 1.0 / width, 1.0 + 1.0 / height], device=u.device, dtype=u.dtype)
+    e1, e2 = (-bound - u) / v, (bound - u) / v  # d v ∈ (−b − u, b − u)
+    inf = torch.full_like(u, torch.inf)
+    always = u.abs() < bound  # where v = 0 the sample does not move with d: inside for all planes or none
+    lo = torch.where(v == 0, torch.where(always, -inf, inf), torch.minimum(e1, e2)).amax(-1)
+    hi = torch.where(v == 0, torch.where(always, inf, -inf), torch.maximum(e1, e2)).amin(-1)
+
+    T = T_s2t.detach()
+    t_z = -(T[:, :3, :3].transpose(1, 2) @ T[:, :3, 3:])[:, 2]  # (B, 1), z of the target→source translation
+    limit = 1.0 / t_z  # d t_z < 1 ⇔ d < limit for t_z > 0; holds for every d > 0 when t_z ≤ 0
+    ahead = denom > 0
+    hi = torch.where(ahead & (t_z > 0), torch.minimum(hi, limit), hi)
+    lo = torch.where(~ahead & (t_z > 0), torch.maximum(lo, limit), lo)
+    hi = torch.where(~ahead & (t_z <= 0), torch.full_like(hi, -torch.inf), hi)
+
+    ascending = disparity.sort(dim=1).values.contiguous()
+    below_hi = torch.searchsorted(ascending, hi.contiguous(), side="left")  # #{d < hi}
+    up_to_lo = torch.searchsorted(ascending, lo.contiguous(), side="right")  # #{d ≤ lo}
+    return (below_hi - up_to_lo).clamp_min(0)

@@ -1,5 +1,6 @@
 """Volume rendering of planes against peers.md TV4, and warping against a slow reference."""
 
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -39,14 +40,18 @@ def test_render_target_at_identity_equals_render_source():
     assert b["mask"].min() == 1
 
 
-def _reference_render_target(mpi: MPI, K_src, K_tgt, T_s2t) -> torch.Tensor:
-    """Slow reference: per plane, per pixel explicit ray–plane intersection and projection."""
+def _reference_render_target(mpi: MPI, K_src, K_tgt, T_s2t, min_valid_planes: int = 1) -> dict:
+    """Slow reference: per plane, per pixel explicit ray–plane intersection and projection.
+
+    ``mask`` is -1 where a sample lies within 1e-9 pixels of the image border (either answer is right).
+    """
     B, D = mpi.disparity.shape
     H, W = mpi.size
     ys, xs = torch.meshgrid(torch.arange(H, dtype=K_src.dtype), torch.arange(W, dtype=K_src.dtype), indexing="ij")
     rays_t = (invert_intrinsics(K_tgt[0]) @ torch.stack([xs, ys, torch.ones_like(xs)]).view(3, -1))  # (3,HW)
     T_t2s = torch.linalg.inv(T_s2t[0])
     rgb_out, sig_out, z_out = [], [], []
+    valid, border = torch.zeros(H * W), torch.zeros(H * W, dtype=torch.bool)
     for i in range(D):
         depth = 1.0 / mpi.disparity[0, i]
         o = T_t2s[:3, 3:]  # target camera centre in source frame
@@ -61,11 +66,39 @@ def _reference_render_target(mpi: MPI, K_src, K_tgt, T_s2t) -> torch.Tensor:
         rgb_out.append(s[:, :3])
         sig_out.append(s[:, 3:] * (lam > 0).view(1, 1, H, W))
         z_out.append(lam.clamp_min(1e-6).view(1, 1, H, W))
+        inside = (uv[0] > -1) & (uv[0] < W) & (uv[1] > -1) & (uv[1] < H)
+        valid += (inside & (lam > 0)).double()
+        edges = torch.stack([uv[0] + 1, uv[0] - W, uv[1] + 1, uv[1] - H])
+        border |= (edges.abs() < 1e-9).any(0) & (lam > 0)
     ray_norm = rays_t.norm(dim=0).view(1, 1, 1, H, W)
-    return composite(torch.stack(rgb_out, 1), torch.stack(sig_out, 1), torch.stack(z_out, 1), ray_norm)
+    out = composite(torch.stack(rgb_out, 1), torch.stack(sig_out, 1), torch.stack(z_out, 1), ray_norm)
+    out["mask"] = torch.where(border, -1.0, (valid >= min_valid_planes).double()).view(1, 1, H, W)
+    return out
 
 
-def test_render_target_matches_reference():
+def _rotation_generator(a: torch.Tensor) -> torch.Tensor:
+    """Skew-symmetric matrix [a]× of a 3-vector."""
+    zero = torch.zeros((), dtype=a.dtype)
+    return torch.stack([
+        torch.stack([zero, -a[2], a[1]]), torch.stack([a[2], zero, -a[0]]), torch.stack([-a[1], a[0], zero])
+    ])
+
+
+def _rotation(axis_angle: list[float]) -> torch.Tensor:
+    return torch.linalg.matrix_exp(_rotation_generator(torch.tensor(axis_angle, dtype=torch.float64)))
+
+
+@pytest.mark.parametrize(
+    "axis_angle, translation, overlap",
+    [
+        ([0.0, 0.05, 0.0], [0.1, -0.03, 0.15], True),  # a video step: every plane in front of the target camera
+        ([0.1, -0.2, 0.05], [-0.4, 0.2, -0.3], True),  # forwards, large rotation
+        ([0.02, 0.1, 0.0], [0.1, 0.05, -0.75], True),  # the target camera has passed the three nearest planes
+        ([0.0, 1.3, 0.0], [0.5, 0.0, 0.2], False),  # 75° turn: no overlap, some target rays never meet a plane
+    ],
+)
+@pytest.mark.parametrize("min_valid_planes", [1, 3])
+def test_render_target_matches_reference(axis_angle, translation, overlap, min_valid_planes):
     torch.manual_seed(0)
     H, W, D = 24, 32, 6
     mpi = MPI(
@@ -75,15 +108,41 @@ def test_render_target_matches_reference():
     )
     Kp = torch.tensor([[30.0, 0, 16], [0, 30, 12], [0, 0, 1]], dtype=torch.float64)[None]
     T = torch.eye(4, dtype=torch.float64)
-    a = 0.05
-    T[:3, :3] = torch.tensor([[1, 0, a], [0, 1, 0], [-a, 0, 1]], dtype=torch.float64)
-    T[:3, :3], _ = torch.linalg.qr(T[:3, :3])
-    T[:3, :3] *= torch.sign(torch.diagonal(T[:3, :3]))[None]
-    T[:3, 3] = torch.tensor([0.1, -0.03, 0.15])
-    ours = render_target(mpi, Kp, Kp, T[None])
-    ref = _reference_render_target(mpi, Kp, Kp, T[None])
+    T[:3, :3] = _rotation(axis_angle)
+    T[:3, 3] = torch.tensor(translation, dtype=torch.float64)
+    ours = render_target(mpi, Kp, Kp, T[None], min_valid_planes)
+    ref = _reference_render_target(mpi, Kp, Kp, T[None], min_valid_planes)
     for key in ("rgb", "depth", "opacity"):
         assert torch.allclose(ours[key], ref[key], atol=1e-8), key
+    decided = ref["mask"] >= 0
+    assert decided.float().mean() > 0.9
+    assert torch.equal(ours["mask"][decided], ref["mask"][decided])
+    assert (ref["mask"][decided].mean() > 0) == overlap
+
+
+def test_render_target_gradients_match_reference():
+    torch.manual_seed(1)
+    H, W, D = 12, 16, 4
+    Kp = torch.tensor([[15.0, 0, 8], [0, 15, 6], [0, 0, 1]], dtype=torch.float64)[None]
+    T = torch.eye(4, dtype=torch.float64)
+    T[:3, :3] = _rotation([0.05, -0.1, 0.02])
+    T[:3, 3] = torch.tensor([0.1, 0.05, -0.1], dtype=torch.float64)
+    rgb = torch.rand(1, D, 3, H, W, dtype=torch.float64, requires_grad=True)
+    sigma = (torch.rand(1, D, 1, H, W, dtype=torch.float64) * 3).requires_grad_()
+    twist = torch.zeros(6, dtype=torch.float64, requires_grad=True)  # pose perturbation exp(ξ^) T
+    disparity = torch.linspace(2.0, 0.1, D, dtype=torch.float64)[None]
+    grads = []
+    for render in (render_target, _reference_render_target):
+        hat = torch.zeros(4, 4, dtype=torch.float64)
+        hat[:3, :3] = _rotation_generator(twist[:3])
+        hat[:3, 3] = twist[3:]
+        pose = (torch.linalg.matrix_exp(hat) @ T)[None]
+        out = render(MPI(rgb=rgb, sigma=sigma, disparity=disparity), Kp, Kp, pose)
+        loss = (out["rgb"] * torch.linspace(0, 1, W, dtype=torch.float64)).sum() + out["depth"].sum()
+        grads.append(torch.autograd.grad(loss, (rgb, sigma, twist)))
+    for ours, ref in zip(*grads):
+        assert ref.abs().max() > 1e-3
+        assert torch.allclose(ours, ref, atol=1e-7)
 
 
 def test_planes_behind_target_camera_contribute_nothing():
