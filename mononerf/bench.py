@@ -5,7 +5,8 @@ For every config ``HxWxDxB`` (image height, width, planes, batch) it measures th
 its time between the sub-networks, the renderer, the losses and the optimizer (torch.profiler;
 backward ops are attributed to the stage whose forward op created them), its FLOPs
 (``FlopCounterMode``: convolutions and matrix products) against a plain matmul in the same dtype,
-peak memory, inference latencies (monocular depth, MPI build, novel view from a cached MPI) and
+peak memory, inference latencies (monocular depth, MPI build, novel view from a cached MPI),
+with ``--precision bf16`` the deviation of the loss, the gradient and a rendered view from float32, and
 the data loader's clips/s on the configured dataset, from its folders and from LitData shards of the
 same clips (datamodules/shards.py). The model, loss weights, optimizer and
 data loader come from the Hydra configs in ``conf/`` (``--override`` adds Hydra overrides).
@@ -20,6 +21,7 @@ import os
 import platform
 import resource
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -298,6 +300,46 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
     return result
 
 
+# -- bf16 deviation --------------------------------------------------------------------------------
+def _flat_grads(module: torch.nn.Module) -> torch.Tensor:
+    return torch.cat([(p.grad if p.grad is not None else torch.zeros_like(p)).flatten().float() for p in module.parameters()])
+
+
+def bench_bf16_deviation(cfg: DictConfig, bc: BenchConfig, device: torch.device) -> dict:
+    """How far bf16 autocast moves the training loss, its gradient and a novel view from float32:
+    same initial weights, same random clip, same pose."""
+    torch.manual_seed(0)
+    module, _ = build(cfg, device)
+    module.train()
+    batch = random_clip(bc, int(cfg.data.clip_length), device)
+    loss, grads = {}, {}
+    for precision in ("fp32", "bf16"):
+        module.zero_grad(set_to_none=True)
+        torch.manual_seed(1)  # the same jittered plane disparities
+        total = TrainStep(module, None, batch, precision, None).forward()
+        total.backward()
+        loss[precision], grads[precision] = total.item(), _flat_grads(module)
+    net = module.model.eval()
+    image, K = batch["images"][:, 0], batch["K"][:, 0]
+    T = torch.eye(4, device=device)[None].clone()
+    T[0, :3, 3] = torch.tensor([0.05, -0.02, 0.1])
+    views = {}
+    with torch.inference_mode():
+        for precision in ("fp32", "bf16"):
+            with autocast(device, precision):
+                views[precision] = net.render(net.build_mpi(image), K, K, T)
+    g32, g16 = grads["fp32"], grads["bf16"]
+    return {
+        "loss_fp32": round(loss["fp32"], 6),
+        "loss_rel_dev": abs(loss["bf16"] - loss["fp32"]) / abs(loss["fp32"]),
+        "grad_rel_dev": ((g16 - g32).norm() / g32.norm()).item(),
+        "grad_cosine": torch.nn.functional.cosine_similarity(g16, g32, dim=0).item(),
+        "view_rgb_max_abs_dev": (views["bf16"]["rgb"] - views["fp32"]["rgb"]).abs().max().item(),
+        "view_rgb_mean_abs_dev": (views["bf16"]["rgb"] - views["fp32"]["rgb"]).abs().mean().item(),
+        "view_depth_rel_dev": ((views["bf16"]["depth"] - views["fp32"]["depth"]).abs() / views["fp32"]["depth"]).mean().item(),
+    }
+
+
 # -- inference -------------------------------------------------------------------------------------
 def bench_inference(cfg: DictConfig, bc: BenchConfig, args, device: torch.device) -> dict:
     """Single-image latencies in evaluation mode: depth, MPI build, novel view from a cached MPI."""
@@ -446,6 +488,13 @@ def table(report: dict) -> str:
                 f"    renderer fwd+bwd {rr['fwd_bwd_ms']:.1f} ms; bandwidth bound {rr['bandwidth_bound_ms']:.1f} ms "
                 f"(copy {rr['copy_gb_per_s']:.1f} GB/s): {rr['ratio_to_bound']:.1f}x the bound"
             )
+        if "bf16_deviation" in r:
+            dev = r["bf16_deviation"]
+            lines.append(
+                f"    bf16 vs fp32: loss {dev['loss_rel_dev']:.2e} rel., gradient {dev['grad_rel_dev']:.2e} rel. "
+                f"(cosine {dev['grad_cosine']:.5f}), view RGB max {dev['view_rgb_max_abs_dev']:.2e} / mean "
+                f"{dev['view_rgb_mean_abs_dev']:.2e}, view depth {dev['view_depth_rel_dev']:.2e} rel."
+            )
         if "error" in r:
             lines.append(f"    error: {r['error']}")
     return "\n".join(lines)
@@ -474,7 +523,34 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--no-profile", action="store_true", help="skip the per-stage profile")
     p.add_argument("--no-flops", action="store_true", help="skip the FLOP count")
     p.add_argument("--json", type=Path, default=None, help="also write the JSON report here")
+    p.add_argument("--same-process", action="store_true", help="run every config in this process (default: one process each)")
     return p.parse_args(argv)
+
+
+def run_config_in_subprocess(config: str, argv: list[str]) -> dict:
+    """``run_config`` in a fresh interpreter: peak memory and the allocator's state are the config's own
+    (freed memory stays mapped for the process, ``mononerf.allocator``)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "report.json"
+        argv = [a for a in _drop_option(_drop_option(argv, "--configs"), "--json") if a != "--same-process"]
+        cmd = [sys.executable, "-m", "mononerf.bench", *argv, "--configs", config, "--json", str(out), "--same-process"]
+        done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        if done.returncode != 0:
+            return {"error": f"benchmark process failed: {done.stderr.strip().splitlines()[-1] if done.stderr.strip() else done.returncode}"}
+        return json.loads(out.read_text())["configs"][config]
+
+
+def _drop_option(argv: list[str], name: str) -> list[str]:
+    """``argv`` without ``name VALUE`` / ``name=VALUE``."""
+    out, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg == name:
+            skip = True
+        elif not arg.startswith(name + "="):
+            out.append(arg)
+    return out
 
 
 def run_config(bc: BenchConfig, args, device: torch.device) -> dict:
@@ -485,6 +561,8 @@ def run_config(bc: BenchConfig, args, device: torch.device) -> dict:
     try:
         if "train" in parts:
             result["train"] = bench_training(cfg, bc, args, device)
+            if args.precision == "bf16":
+                result["bf16_deviation"] = bench_bf16_deviation(cfg, bc, device)
         if "inference" in parts:
             result["inference"] = bench_inference(cfg, bc, args, device)
         if "renderer" in parts:
@@ -515,8 +593,14 @@ def main(argv=None) -> dict:
         "matmul_flop_per_s": matmul_flops_per_s(device, dtype, args.matmul_size or (8192 if device.type == "cuda" else 2048)),
         "configs": {},
     }
+    argv = list(argv if argv is not None else sys.argv[1:])
     for bc in configs:
-        report["configs"][str(bc)] = result = run_config(bc, args, device)
+        if args.same_process or len(configs) == 1:
+            result = run_config(bc, args, device)
+        else:
+            print(f"{bc} ...", file=sys.stderr, flush=True)
+            result = run_config_in_subprocess(str(bc), argv)
+        report["configs"][str(bc)] = result
         if "achieved_flop_per_s" in result.get("train", {}):
             result["train"]["flop_ratio_to_matmul"] = round(result["train"]["achieved_flop_per_s"] / report["matmul_flop_per_s"], 3)
     report["loadavg_end"] = [round(v, 2) for v in os.getloadavg()]

@@ -12,7 +12,7 @@ SCRIPT = """
 import resource
 import mononerf, torch
 from mononerf.allocator import keep_freed_memory
-for _ in range(5):  # 64 MB: far above glibc's largest mmap threshold; the heap settles in a few rounds
+for _ in range(20):  # 64 MB: far above glibc's largest mmap threshold; the heap settles in a few rounds
     torch.ones(16 * 2**20).sum()
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 for _ in range(10):

@@ -1,0 +1,21 @@
+"""The benchmark script runs end to end and reports every figure it promises (no timing asserted)."""
+
+from mononerf import bench
+
+
+def test_bench_reports_every_part_and_the_bf16_deviation(capsys):
+    report = bench.main(
+        ["--configs", "64x64x4x1", "--parts", "train,inference,renderer", "--steps", "1", "--warmup", "0",
+         "--precision", "bf16", "--no-profile", "--threads", "1", "--matmul-size", "256"]
+    )
+    result = report["configs"]["64x64x4x1"]
+    train, inference, renderer = result["train"], result["inference"], result["renderer"]
+    assert train["step_s"] > 0 and train["peak_memory_mb"] > 0
+    assert train["flops"]["total"] > 0 and 0 < train["flop_ratio_to_matmul"]
+    assert inference["views_per_s"] > 0 and inference["mpi_build_ms"] > 0
+    assert renderer["bandwidth_bound_ms"] > 0 and renderer["ratio_to_bound"] > 0
+    deviation = result["bf16_deviation"]
+    assert 0 <= deviation["loss_rel_dev"] < 0.05
+    assert -1 <= deviation["grad_cosine"] <= 1
+    assert 0 <= deviation["view_rgb_mean_abs_dev"] < 0.05
+    assert "bf16 vs fp32" in capsys.readouterr().err
