@@ -5,7 +5,7 @@ For every config ``HxWxDxB`` (image height, width, planes, batch) it measures th
 its time between the sub-networks, the renderer, the losses and the optimizer (torch.profiler;
 backward ops are attributed to the stage whose forward op created them), its FLOPs
 (``FlopCounterMode``: convolutions and matrix products) against a plain matmul in the same dtype,
-peak memory, inference latencies (monocular depth, MPI build, novel view from a cached MPI),
+peak memory (and, on a CPU, the peak of live tensors: what a GPU would hold), inference latencies (monocular depth, MPI build, novel view from a cached MPI),
 with ``--precision bf16`` the deviation of the loss, the gradient and a rendered view from float32, and
 the data loader's clips/s on the configured dataset, from its folders and from LitData shards of the
 same clips (datamodules/shards.py). The model, loss weights, optimizer and
@@ -25,6 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +34,8 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 from torch.profiler import ProfilerActivity, profile, record_function
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils._pytree import tree_leaves
 from torch.utils.flop_counter import FlopCounterMode
 
 from datamodules.shards import ShardDataModule, convert
@@ -146,6 +149,52 @@ def peak_memory_mb(device: torch.device) -> float:
             if line.startswith("VmHWM:"):
                 return int(line.split()[1]) / 1024
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+class LiveTensorMemory(TorchDispatchMode):
+    """Bytes held by live tensor storages, and their peak, while the mode is active.
+
+    Every operator's outputs are counted once until their storage is freed, as CUDA's caching
+    allocator counts ``max_memory_allocated`` (without its block rounding and library workspaces):
+    on a CPU it estimates the GPU memory a step needs. ``hold`` registers tensors alive beforehand.
+    """
+
+    def __init__(self):
+        super().__init__()
+        self.sizes: dict[int, int] = {}
+        self.current = self.peak = 0
+
+    def hold(self, tensor: torch.Tensor):
+        storage = tensor.untyped_storage()
+        key, size = storage.data_ptr(), storage.nbytes()
+        if size == 0 or key in self.sizes:
+            return
+        self.sizes[key] = size
+        self.current += size
+        self.peak = max(self.peak, self.current)
+        weakref.finalize(storage, self._release, key)
+
+    def _release(self, key: int):
+        self.current -= self.sizes.pop(key, 0)
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        out = func(*args, **(kwargs or {}))
+        for value in tree_leaves(out):
+            if isinstance(value, torch.Tensor):
+                self.hold(value)
+        return out
+
+
+def tensor_peak_mb(step: "TrainStep") -> float:
+    """Peak MB of live tensors (weights, optimizer state, batch, activations, gradients) over one step."""
+    tracker = LiveTensorMemory()
+    optimizer_state = [v for state in step.optimizer.state.values() for v in state.values() if torch.is_tensor(v)]
+    batch = [v for v in step.batch.values() if torch.is_tensor(v)]
+    with tracker:
+        for tensor in [*step.module.parameters(), *step.module.buffers(), *optimizer_state, *batch]:
+            tracker.hold(tensor)
+        step()
+    return tracker.peak / 2**20
 
 
 # -- training step ---------------------------------------------------------------------------------
@@ -291,6 +340,8 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
         "images_per_s": round(bc.batch / seconds, 3),
         "peak_memory_mb": round(peak_memory_mb(device), 1),
     }
+    if device.type == "cpu":  # what a GPU would hold: CUDA's max_memory_allocated counts live tensors
+        result["tensor_peak_mb"] = round(tensor_peak_mb(step), 1)
     if not args.no_profile:
         result["stages"] = stage_breakdown(step)
     if not args.no_flops:
@@ -302,7 +353,7 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
 
 # -- bf16 deviation --------------------------------------------------------------------------------
 def _flat_grads(module: torch.nn.Module) -> torch.Tensor:
-    return torch.cat([(p.grad if p.grad is not None else torch.zeros_like(p)).flatten().float() for p in module.parameters()])
+    return torch.cat([(p.grad if p.grad is not None else torch.zeros_like(p)).flatten().double() for p in module.parameters()])
 
 
 def bench_bf16_deviation(cfg: DictConfig, bc: BenchConfig, device: torch.device) -> dict:
@@ -465,7 +516,7 @@ def table(report: dict) -> str:
     lines = [
         f"{report['machine']['device']}, {report['precision']}, {report['machine']['torch_threads']} threads, "
         f"load {report['machine']['loadavg']} -> {report['loadavg_end']}",
-        f"{'config':<16}{'s/step':>9}{'img/s':>8}{'peak MB':>10}{'GFLOP':>9}{'%matmul':>9}"
+        f"{'config':<16}{'s/step':>9}{'img/s':>8}{'peak MB':>10}{'tensor MB':>10}{'GFLOP':>9}{'%matmul':>9}"
         f"{'depth ms':>10}{'MPI ms':>9}{'views/s':>9}{'clips/s':>9}{'shards':>8}",
     ]
     for name, r in report["configs"].items():
@@ -473,12 +524,12 @@ def table(report: dict) -> str:
         flops = t.get("flops", {}).get("total")
         ratio = t["achieved_flop_per_s"] / report["matmul_flop_per_s"] if "achieved_flop_per_s" in t else None
         cells = [
-            t.get("step_s"), t.get("images_per_s"), t.get("peak_memory_mb"),
+            t.get("step_s"), t.get("images_per_s"), t.get("peak_memory_mb"), t.get("tensor_peak_mb"),
             flops / 1e9 if flops else None, 100 * ratio if ratio else None,
             i.get("depth_ms"), i.get("mpi_build_ms"), i.get("views_per_s"),
             d.get("folders", {}).get("clips_per_s"), d.get("shards", {}).get("clips_per_s"),
         ]
-        widths = (9, 8, 10, 9, 9, 10, 9, 9, 9, 8)
+        widths = (9, 8, 10, 10, 9, 9, 10, 9, 9, 9, 8)
         lines.append(f"{name:<16}" + "".join(_cell(c, w) for c, w in zip(cells, widths)))
         for stage, split in t.get("stages", {}).items():
             lines.append(f"    {stage:<14}{split['forward_ms']:>10.1f} ms fwd{split['backward_ms']:>10.1f} ms bwd{100 * split['share']:>7.1f} %")

@@ -11,6 +11,7 @@ def test_bench_reports_every_part_and_the_bf16_deviation(capsys):
     result = report["configs"]["64x64x4x1"]
     train, inference, renderer = result["train"], result["inference"], result["renderer"]
     assert train["step_s"] > 0 and train["peak_memory_mb"] > 0
+    assert 0 < train["tensor_peak_mb"] < train["peak_memory_mb"]
     assert train["flops"]["total"] > 0 and 0 < train["flop_ratio_to_matmul"]
     assert inference["views_per_s"] > 0 and inference["mpi_build_ms"] > 0
     assert renderer["bandwidth_bound_ms"] > 0 and renderer["ratio_to_bound"] > 0

@@ -5,6 +5,7 @@ import torch.nn as nn
 import torchvision
 
 from mononerf.models.layers import ConvBlock, upsample
+from mononerf.precision import full_precision
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -25,7 +26,12 @@ def disparity_to_depth(sigmoid: torch.Tensor, min_depth: float, max_depth: float
 
 
 class MnasNetBackbone(nn.Module):
-    """torchvision MnasNet returning five feature maps at strides 2, 4, 8, 16, 32 (ImageNet-normalised input)."""
+    """torchvision MnasNet returning five feature maps at strides 2, 4, 8, 16, 32 (ImageNet-normalised input).
+
+    It runs in float32 under autocast: in bf16 its weight gradients were uncorrelated with the
+    float32 ones (cosine 0.41 on a 128×128 clip from initial weights; float32 backbone: 0.99+,
+    ``python -m mononerf.bench --precision bf16`` prints the deviation). It is 3–10 % of a step.
+    """
 
     def __init__(self, width: float = 1.0, pretrained: bool = False):
         super().__init__()
@@ -42,6 +48,7 @@ class MnasNetBackbone(nn.Module):
         with torch.no_grad():
             self.channels = [f.shape[1] for f in self.forward(torch.zeros(1, 3, 64, 64))]
 
+    @full_precision
     def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
         x = (image - self.mean) / self.std
         features = []

@@ -109,3 +109,24 @@ def test_depth_encoder_batchnorm_uses_pytorch_momentum():
     assert stock and max(stock) < 1e-3  # what is being corrected
     ours = [m.momentum for m in DepthEncoder(width=0.5).modules() if isinstance(m, torch.nn.BatchNorm2d)]
     assert len(ours) > 40 and set(ours) == {BN_MOMENTUM} and BN_MOMENTUM == 0.1
+
+
+def test_encoders_run_in_float32_and_the_mpi_decoder_in_bf16_under_autocast():
+    """In bf16 the encoders' gradients were far from float32's (docs/benchmarks.md), so they opt out."""
+    from mononerf.models.depth_encoder import MnasNetBackbone
+    from mononerf.models.mpi_decoder import MPIDecoder
+    from mononerf.models.pose_encoder import PoseEncoder
+
+    torch.manual_seed(0)
+    image, other = torch.rand(2, 3, 64, 64), torch.rand(2, 3, 64, 64)
+    backbone, pose = MnasNetBackbone(width=0.5).eval(), PoseEncoder(depth=18).eval()
+    decoder = MPIDecoder(backbone.channels, channels=(8, 8, 8, 8, 8), num_scales=1)
+    with torch.no_grad():
+        features, (T, _) = backbone(image), pose(image, other)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            features_bf16, (T_bf16, _) = backbone(image), pose(image, other)
+            mpi = decoder(features_bf16, torch.tensor([[2.0, 1.0, 0.5]]).expand(2, 3))[0]
+    for ours, ref in zip(features_bf16, features):
+        assert ours.dtype == torch.float32 and torch.equal(ours, ref)
+    assert T_bf16.dtype == torch.float32 and torch.equal(T_bf16, T)
+    assert mpi.rgb.dtype == torch.bfloat16
