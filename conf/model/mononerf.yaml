@@ -21,3 +21,7 @@ mpi_decoder:
   channels: [16, 32, 64, 128, 256]
   pe_freqs: 10            # PE(d) = [d, sin(2^k d), cos(2^k d)], k < pe_freqs -> 21 dims
   sigma_bias: 0.0
+  # speed / memory knobs, none changes the function computed (docs/benchmarks.md):
+  channels_last: false    # NHWC convolutions: faster under trainer.precision=bf16-mixed, slower in float32 on CPU
+  plane_chunk: null       # decode this many planes at a time ...
+  checkpoint: false       # ... and recompute each chunk's activations in the backward pass (less memory)
