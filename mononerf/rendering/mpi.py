@@ -11,7 +11,11 @@ When every plane lies in front of the target camera for every pixel (any pose a 
 produces), the target depth of plane ``i`` at pixel ``p`` is ``z = a_i / c_p`` (a per-plane times a
 per-pixel factor), so ``σδ = σ_warped · |a_{i+1} − a_i| · ‖K⁻¹x_p‖ / c_p`` and the per-pixel factor
 is applied once to the running sums instead of forming ``z`` and ``δ`` for every plane and pixel
-(``composite_separable``); otherwise ``composite`` takes the general per-sample form.
+(``composite_separable``); otherwise ``composite`` takes the general per-sample form. The
+validity mask is solved per pixel as an interval of plane disparities (``count_valid_planes``).
+Without autograd (viewing, evaluation) the compositing runs in place, and an ``MPI`` keeps its
+RGBA planes for the next view. Every path is checked against a per-plane reference in
+tests/geometry/test_rendering.py.
 """
 
 from dataclasses import dataclass
@@ -26,7 +30,7 @@ from mononerf.precision import full_precision
 
 LAST_DELTA = 1e3  # distance assigned to the farthest plane, so its sample is opaque
 EPS = 1e-6
-LOG_T_MIN = -80.0  # transmittances below e^-80 ≈ 1.8e-35 are computed as e^-80 (see ``transmittance_from_log``)
+LOG_T_MIN = -80.0  # transmittances below e^-80 ≈ 1.8e-35 are computed as e^-80 (see ``transmittance``)
 
 
 @dataclass
@@ -167,10 +171,9 @@ def blend_source(mpi: MPI, image: torch.Tensor) -> MPI:
 def render_source(mpi: MPI, K: torch.Tensor) -> dict:
     """Render the MPI from its own (source) camera: no warping, planes at z = 1/d."""
     height, width = mpi.size
-    z = (1.0 / mpi.disparity)[:, :, None, None, None].expand(-1, -1, 1, height, width)
     rays = invert_intrinsics(K) @ pixel_grid(height, width, device=K.device, dtype=K.dtype)
-    ray_norm = rays.square().sum(1).sqrt().view(-1, 1, 1, height, width)  # Tensor.norm(dim=1) is slow on CPU
-    out = composite(mpi.rgb, mpi.sigma, z, ray_norm)
+    ray_norm = rays.square().sum(1).sqrt()  # (B, HW); Tensor.norm(dim=1) is slow on CPU
+    out = composite_separable(mpi.rgb, mpi.sigma, 1.0 / mpi.disparity, torch.ones_like(ray_norm), ray_norm)
     out["mask"] = torch.ones_like(out["opacity"])
     return out
 

@@ -185,3 +185,19 @@ def test_mpi_from_ground_truth_depth_renders_the_target_with_the_data_pose(synth
         errors.append(torch.stack(per_pose))
     data_pose, inverse, identity = torch.stack(errors).mean(0)
     assert data_pose < 0.6 * inverse and data_pose < 0.6 * identity, (data_pose, inverse, identity)
+
+
+def test_opaque_planes_render_their_colour_in_float32():
+    """Behind opaque content the log-transmittance is far below float32's exp range (floored at e^-80)."""
+    H, W, D = 8, 8, 4
+    rgb = torch.linspace(0.2, 0.8, D).view(1, D, 1, 1, 1).expand(1, D, 3, H, W).contiguous()
+    sigma = torch.full((1, D, 1, H, W), 1e4)
+    mpi = MPI(rgb=rgb, sigma=sigma, disparity=torch.tensor([[2.0, 1.0, 0.5, 0.25]]))
+    Kp = torch.tensor([[8.0, 0, 4], [0, 8, 4], [0, 0, 1]])[None]
+    T = torch.eye(4)[None].clone()
+    T[0, :3, 3] = torch.tensor([0.01, 0.0, 0.02])
+    for out in (render_source(mpi, Kp), render_target(mpi, Kp, Kp, T)):
+        assert torch.isfinite(out["rgb"]).all() and torch.isfinite(out["depth"]).all()
+        assert torch.allclose(out["rgb"], torch.full_like(out["rgb"], 0.2), atol=1e-6)
+        assert torch.allclose(out["opacity"], torch.ones_like(out["opacity"]))
+    assert torch.allclose(render_source(mpi, Kp)["depth"], torch.full((1, 1, H, W), 0.5))
