@@ -69,17 +69,3 @@ def target_ray_plane_factors(
     numer = 1.0 / disparity - trans[:, 2:3]  # (B,D)
     ray_norm = rays.square().sum(1).sqrt()  # Tensor.norm(dim=1) is an order of magnitude slower on CPU
     return numer, denom, ray_norm
-
-
-def plane_depth_along_target_rays(
-    K_tgt: torch.Tensor, T_s2t: torch.Tensor, disparity: torch.Tensor, height: int, width: int, eps: float = 1e-6
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """``target_ray_plane_factors`` as images.
-
-    Returns:
-        z: (B, D, H, W) target-frame depth of the intersection (≤ 0 when behind the camera or missed).
-        ray_norm: (B, 1, H, W).
-    """
-    numer, denom, ray_norm = target_ray_plane_factors(K_tgt, T_s2t, disparity, height, width, eps)
-    z = numer[:, :, None] / denom[:, None, :]
-    return z.view(-1, disparity.shape[1], height, width), ray_norm.view(-1, 1, height, width)

@@ -34,14 +34,9 @@ def pixel_grid(height: int, width: int, device=None, dtype=None) -> torch.Tensor
     return torch.stack([xs.reshape(-1), ys.reshape(-1), torch.ones_like(xs).reshape(-1)], dim=0)
 
 
-def pixels_to_grid_sample(xy: torch.Tensor, height: int, width: int) -> torch.Tensor:
-    """Map pixel coordinates (…, 2) to ``grid_sample(align_corners=False)`` coordinates in [−1, 1]."""
-    size = torch.tensor([width, height], device=xy.device, dtype=xy.dtype)
-    return (2.0 * xy + 1.0) / size - 1.0
-
-
 def grid_sample_normalisation(height: int, width: int, like: torch.Tensor) -> torch.Tensor:
-    """(3, 3) matrix taking homogeneous pixel coordinates to ``pixels_to_grid_sample`` coordinates."""
+    """(3, 3) matrix taking homogeneous pixel coordinates to ``grid_sample(align_corners=False)``
+    coordinates in [−1, 1]: ``x_norm = (2x + 1) / W − 1``, ``y_norm = (2y + 1) / H − 1``."""
     out = torch.zeros(3, 3, device=like.device, dtype=like.dtype)
     out[0, 0], out[0, 2] = 2.0 / width, 1.0 / width - 1.0
     out[1, 1], out[1, 2] = 2.0 / height, 1.0 / height - 1.0

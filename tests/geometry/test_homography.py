@@ -5,8 +5,8 @@ import math
 import pytest
 import torch
 
-from mononerf.geometry.homography import plane_depth_along_target_rays, plane_homography_t2s
-from mononerf.geometry.intrinsics import invert_intrinsics, pixels_to_grid_sample
+from mononerf.geometry.homography import plane_homography_t2s, target_ray_plane_factors
+from mononerf.geometry.intrinsics import grid_sample_normalisation, invert_intrinsics
 from mononerf.geometry.poses import invert_rigid
 
 K = torch.tensor([[192.0, 0, 192], [0, 192, 128], [0, 0, 1]], dtype=torch.float64)
@@ -34,8 +34,8 @@ def test_tv3_target_pixel_maps_to_source_pixel():
 
 
 def test_tv3_grid_sample_coordinates():
-    xy = torch.tensor([58.744054, 77.279149], dtype=torch.float64)
-    grid = pixels_to_grid_sample(xy, 256, 384)
+    xy = torch.tensor([58.744054, 77.279149, 1.0], dtype=torch.float64)
+    grid = (grid_sample_normalisation(256, 384, xy) @ xy)[:2]
     assert torch.allclose(grid, torch.tensor([-0.691437, -0.392350], dtype=torch.float64), atol=1e-6)
 
 
@@ -55,12 +55,12 @@ def test_tv3_rejects_the_two_wrong_formulas():
 def test_ray_plane_intersection_matches_tv3_point():
     """The TV3 target pixel meets the plane at X_s = (−1.388083, −0.528342, 2.0)."""
     T = _tv3_pose()
-    z, ray_norm = plane_depth_along_target_rays(K[None], T[None], torch.tensor([[0.5]], dtype=torch.float64), 256, 384)
-    zt = z[0, 0, 80, 100]
+    numer, denom, ray_norm = target_ray_plane_factors(K[None], T[None], torch.tensor([[0.5]], dtype=torch.float64), 256, 384)
+    zt = numer[0, 0] / denom[0, 80 * 384 + 100]
     X_t = zt * (invert_intrinsics(K) @ torch.tensor([100.0, 80.0, 1.0], dtype=torch.float64))
     X_s = invert_rigid(T)[:3, :3] @ X_t + invert_rigid(T)[:3, 3]
     assert torch.allclose(X_s, torch.tensor([-1.388083, -0.528342, 2.0], dtype=torch.float64), atol=1e-5)
-    assert ray_norm.shape == (1, 1, 256, 384)
+    assert ray_norm.shape == (1, 256 * 384)
 
 
 @pytest.mark.parametrize("batch,planes", [(1, 1), (3, 5)])
