@@ -125,11 +125,7 @@ class MonoNeRF(nn.Module):
             f = 1.0 / 2**scale
             Ks_scaled, Kt_scaled = scale_intrinsics(K_s, f), scale_intrinsics(K_t, f)
             out["source"].append(render_source(mpi, Ks_scaled))
-            repeated = MPI(
-                rgb=mpi.rgb.repeat_interleave(M, 0),
-                sigma=mpi.sigma.repeat_interleave(M, 0),
-                disparity=mpi.disparity.repeat_interleave(M, 0),
-            )
+            repeated = mpi.repeat_interleave(M)
             out["target"].append(
                 render_target(repeated, Ks_scaled.repeat_interleave(M, 0), Kt_scaled, T_render, self.min_valid_planes)
             )

@@ -72,8 +72,7 @@ def render_views(
     for part in track(parts, "novel views", len(parts)):
         T = T_s2t[part].to(device=device, dtype=torch.float32)
         b = len(T)
-        repeated = MPI(rgb=mpi.rgb.repeat(b, 1, 1, 1, 1), sigma=mpi.sigma.repeat(b, 1, 1, 1, 1),
-                       disparity=mpi.disparity.repeat(b, 1))
+        repeated = mpi.repeat_interleave(b)
         Kb = K.to(device).expand(b, 3, 3)
         out.append(model.render(repeated, Kb, Kb, T)["rgb"].clamp(0, 1).cpu())
     return torch.cat(out)

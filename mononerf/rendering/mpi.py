@@ -48,6 +48,14 @@ class MPI:
     def size(self) -> tuple[int, int]:
         return self.rgb.shape[-2], self.rgb.shape[-1]
 
+    def repeat_interleave(self, repeats: int) -> "MPI":
+        """Each item ``repeats`` times in a row (batch B → B·repeats), e.g. once per target view."""
+        return MPI(
+            rgb=self.rgb.repeat_interleave(repeats, 0),
+            sigma=self.sigma.repeat_interleave(repeats, 0),
+            disparity=self.disparity.repeat_interleave(repeats, 0),
+        )
+
     @cached_property
     def rgba(self) -> torch.Tensor:
         """(B, D, 4, H, W) RGB and σ in one tensor, the layout the warp samples (kept for re-renders)."""
@@ -217,25 +225,25 @@ def render_target(
         z = (numer[:, :, None] / denom[:, None, :]).view(B, D, 1, height, width)
         sigma = warped[:, :, 3:] * (z > 0)  # planes behind the target camera contribute nothing
         out = composite(warped[:, :, :3], sigma, z.clamp_min(EPS), ray_norm.view(B, 1, 1, height, width))
-    valid_planes = count_valid_planes(u, v, mpi.disparity, denom, T_s2t, (height, width)).view(B, 1, height, width)
+    valid_planes = count_valid_planes(u, v, mpi.disparity, numer, denom, (height, width)).view(B, 1, height, width)
     out["mask"] = (valid_planes >= min_valid_planes).to(out["rgb"].dtype)
     return out
 
 
 def count_valid_planes(
-    u: torch.Tensor, v: torch.Tensor, disparity: torch.Tensor, denom: torch.Tensor, T_s2t: torch.Tensor, size: tuple[int, int]
+    u: torch.Tensor, v: torch.Tensor, disparity: torch.Tensor, numer: torch.Tensor, denom: torch.Tensor, size: tuple[int, int]
 ) -> torch.Tensor:
     """Per target pixel, how many planes project inside the source image and lie in front of the target camera.
 
     Both conditions are intervals of the (positive) plane disparity d, solved per pixel instead of
     tested per plane and pixel:
     - inside: pixel x ∈ (−1, W) ⇔ grid x ∈ (−1 − 1/W, 1 + 1/W), and grid = u + d v is affine in d;
-    - in front: z = (1/d − t_z) / denom > 0 ⇔ sign(denom) (1 − d t_z) > 0, with t_z the z of the
-      target→source translation.
+    - in front: z = numer / denom = (1/d − t_z) / denom > 0 ⇔ sign(denom) (1 − d t_z) > 0, with t_z
+      the z of the target→source translation.
 
     Args:
-        u, v: (B, HW, 2) grid coordinates ``u + d v``; disparity: (B, D); denom: (B, HW);
-        T_s2t: (B, 4, 4); size: (height, width) of the source image.
+        u, v: (B, HW, 2) grid coordinates ``u + d v``; disparity, numer: (B, D); denom: (B, HW)
+        (``target_ray_plane_factors``); size: (height, width) of the source image.
     Returns:
         (B, HW) counts.
     """
@@ -248,8 +256,7 @@ def count_valid_planes(
     lo = torch.where(v == 0, torch.where(always, -inf, inf), torch.minimum(e1, e2)).amax(-1)
     hi = torch.where(v == 0, torch.where(always, inf, -inf), torch.maximum(e1, e2)).amin(-1)
 
-    T = T_s2t.detach()
-    t_z = -(T[:, :3, :3].transpose(1, 2) @ T[:, :3, 3:])[:, 2]  # (B, 1), z of the target→source translation
+    t_z = (1.0 / disparity[:, :1] - numer[:, :1]).detach()  # (B, 1), from numer = 1/d − t_z
     limit = 1.0 / t_z  # d t_z < 1 ⇔ d < limit for t_z > 0; holds for every d > 0 when t_z ≤ 0
     ahead = denom > 0
     hi = torch.where(ahead & (t_z > 0), torch.minimum(hi, limit), hi)
