@@ -11,11 +11,14 @@ When every plane lies in front of the target camera for every pixel (any pose a 
 produces), the target depth of plane ``i`` at pixel ``p`` is ``z = a_i / c_p`` (a per-plane times a
 per-pixel factor), so ``σδ = σ_warped · |a_{i+1} − a_i| · ‖K⁻¹x_p‖ / c_p`` and the per-pixel factor
 is applied once to the running sums instead of forming ``z`` and ``δ`` for every plane and pixel
-(``composite_separable``); otherwise ``composite`` takes the general per-sample form. The
+(``composite_separable``); otherwise ``composite`` takes the general per-sample form. On the CPU
+the separable case runs warp and compositing as one fused kernel with its own backward pass
+(``warp_composite_fused``, rendering/fused.py), which never stores the warped planes. The
 validity mask is solved per pixel as an interval of plane disparities (``count_valid_planes``).
 Without autograd (viewing, evaluation) the compositing runs in place, and an ``MPI`` keeps its
 RGBA planes for the next view. Every path is checked against a per-plane reference in
-tests/geometry/test_rendering.py.
+tests/geometry/test_rendering.py, and the fused kernel against the PyTorch path in
+tests/geometry/test_fused_render.py.
 """
 
 from dataclasses import dataclass
@@ -27,6 +30,7 @@ import torch.nn.functional as F
 from mononerf.geometry.homography import plane_homography_parts, target_ray_plane_factors
 from mononerf.geometry.intrinsics import grid_sample_normalisation, invert_intrinsics, pixel_grid
 from mononerf.precision import full_precision
+from mononerf.rendering.fused import WarpComposite, usable as usable_fused
 
 LAST_DELTA = 1e3  # distance assigned to the farthest plane, so its sample is opaque
 EPS = 1e-6
@@ -157,6 +161,29 @@ def composite_separable(
     return {"rgb": out_rgb, "depth": depth, "opacity": opacity, "weights": weights}
 
 
+def warp_composite_fused(
+    rgba: torch.Tensor, u: torch.Tensor, v: torch.Tensor, disparity: torch.Tensor, numer: torch.Tensor,
+    denom: torch.Tensor, ray_norm: torch.Tensor,
+) -> dict:
+    """Warp (grid ``u + d·v``) and ``composite_separable`` in one pass of the fused CPU kernel.
+
+    Args:
+        rgba: (B, D, 4, H, W); u, v: (B, HW, 2); disparity, numer: (B, D); denom, ray_norm: (B, HW).
+    Returns:
+        ``rgb`` (B,3,H,W), ``depth`` and ``opacity`` (B,1,H,W), equal to the PyTorch path up to rounding.
+    """
+    B, D, _, height, width = rgba.shape
+    gaps = F.pad((numer[:, 1:] - numer[:, :-1]).abs(), (0, 1))  # the last entry is unused
+    rgb, depth, opacity = WarpComposite.apply(
+        rgba, u, v, disparity, gaps, ray_norm / denom, numer, denom, (LAST_DELTA, LOG_T_MIN, EPS)
+    )
+    return {
+        "rgb": rgb.view(B, 3, height, width),
+        "depth": depth.view(B, 1, height, width),
+        "opacity": opacity.view(B, 1, height, width),
+    }
+
+
 def source_transmittance(mpi: MPI) -> torch.Tensor:
     """Transmittance ``A_i = exp(−Σ_{j<i} σ_j δ_j)`` in front of each plane along the source optical axis.
 
@@ -188,7 +215,7 @@ def render_source(mpi: MPI, K: torch.Tensor) -> dict:
 
 @full_precision
 def render_target(
-    mpi: MPI, K_src: torch.Tensor, K_tgt: torch.Tensor, T_s2t: torch.Tensor, min_valid_planes: int = 1
+    mpi: MPI, K_src: torch.Tensor, K_tgt: torch.Tensor, T_s2t: torch.Tensor, min_valid_planes: int = 1, fused: bool = True
 ) -> dict:
     """Render the MPI into a target camera.
 
@@ -198,8 +225,11 @@ def render_target(
         T_s2t: (B, 4, 4) source→target pose.
         min_valid_planes: a target pixel is valid when at least this many planes project inside the
             source image.
+        fused: use the fused CPU kernel where it applies (``fused.usable``, every plane in front of the
+            target camera); False forces the PyTorch path.
     Returns:
-        ``composite`` outputs plus ``mask`` (B,1,H,W) float validity.
+        ``rgb`` (B,3,H,W), ``depth``, ``opacity`` and ``mask`` (B,1,H,W) float validity; the PyTorch
+        path also returns the sample ``weights`` (B,D,1,H,W).
     """
     B, D = mpi.disparity.shape
     height, width = mpi.size
@@ -210,21 +240,25 @@ def render_target(
     to_grid = grid_sample_normalisation(height, width, K_src)[:2]
     rays = pixel_grid(height, width, device=K_tgt.device, dtype=K_tgt.dtype) / denom[:, None]  # (B, 3, HW)
     u, v = ((to_grid @ M @ rays).transpose(1, 2) for M in (P, Q))  # (B, HW, 2)
-    grid = torch.addcmul(u[:, None], mpi.disparity[:, :, None, None], v[:, None])  # (B, D, HW, 2)
-    warped = F.grid_sample(
-        mpi.rgba.view(B * D, 4, height, width),
-        grid.view(B * D, height, width, 2),
-        mode="bilinear",
-        padding_mode="border",
-        align_corners=False,
-    ).view(B, D, 4, height, width)
 
-    if bool((numer.amin(1) > EPS * denom.amax(1)).all() and (denom > 0).all()):  # every z ≥ EPS
-        out = composite_separable(warped[:, :, :3], warped[:, :, 3:], numer, denom, ray_norm)
+    separable = bool((numer.amin(1) > EPS * denom.amax(1)).all() and (denom > 0).all())  # every z ≥ EPS
+    if separable and fused and not mpi.disparity.requires_grad and usable_fused(mpi.rgba):
+        out = warp_composite_fused(mpi.rgba, u, v, mpi.disparity, numer, denom, ray_norm)
     else:
-        z = (numer[:, :, None] / denom[:, None, :]).view(B, D, 1, height, width)
-        sigma = warped[:, :, 3:] * (z > 0)  # planes behind the target camera contribute nothing
-        out = composite(warped[:, :, :3], sigma, z.clamp_min(EPS), ray_norm.view(B, 1, 1, height, width))
+        grid = torch.addcmul(u[:, None], mpi.disparity[:, :, None, None], v[:, None])  # (B, D, HW, 2)
+        warped = F.grid_sample(
+            mpi.rgba.view(B * D, 4, height, width),
+            grid.view(B * D, height, width, 2),
+            mode="bilinear",
+            padding_mode="border",
+            align_corners=False,
+        ).view(B, D, 4, height, width)
+        if separable:
+            out = composite_separable(warped[:, :, :3], warped[:, :, 3:], numer, denom, ray_norm)
+        else:
+            z = (numer[:, :, None] / denom[:, None, :]).view(B, D, 1, height, width)
+            sigma = warped[:, :, 3:] * (z > 0)  # planes behind the target camera contribute nothing
+            out = composite(warped[:, :, :3], sigma, z.clamp_min(EPS), ray_norm.view(B, 1, 1, height, width))
     valid_planes = count_valid_planes(u, v, mpi.disparity, numer, denom, (height, width)).view(B, 1, height, width)
     out["mask"] = (valid_planes >= min_valid_planes).to(out["rgb"].dtype)
     return out

@@ -1,0 +1,102 @@
+"""The fused CPU warp + composite kernel against the PyTorch path of ``render_target``.
+
+The PyTorch path is itself checked against the per-plane reference in test_rendering.py (which,
+on the CPU, now runs through the fused kernel as well).
+"""
+
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from mononerf.rendering import fused
+from mononerf.rendering.mpi import MPI, render_target
+
+if not fused.available():
+    if os.environ.get("CI") == "true":
+        raise RuntimeError("the fused CPU renderer did not build (see the warning above)")
+    pytest.skip("the fused CPU renderer could not be built here (no C++ compiler or ninja)", allow_module_level=True)
+
+
+def _rotation(axis_angle: torch.Tensor) -> torch.Tensor:
+    a = axis_angle
+    zero = torch.zeros((), dtype=a.dtype)
+    hat = torch.stack([
+        torch.stack([zero, -a[2], a[1]]), torch.stack([a[2], zero, -a[0]]), torch.stack([-a[1], a[0], zero])
+    ])
+    return torch.linalg.matrix_exp(hat)
+
+
+def _scene(dtype, B=2, D=5, H=13, W=17):
+    """Random planes, and a pose per item that moves some samples past the source border
+    (H·W = 221 is not a multiple of the kernel's 8 or 16 lanes)."""
+    torch.manual_seed(0)
+    rgb = torch.rand(B, D, 3, H, W, dtype=dtype, requires_grad=True)
+    sigma = (torch.rand(B, D, 1, H, W, dtype=dtype) * 4).requires_grad_()
+    disparity = torch.linspace(2.0, 0.1, D, dtype=dtype)[None].repeat(B, 1)
+    K = torch.tensor([[16.0, 0, 8.5], [0, 16, 6.5], [0, 0, 1]], dtype=dtype)[None].repeat(B, 1, 1)
+    return rgb, sigma, disparity, K
+
+
+def _poses(twist: torch.Tensor) -> torch.Tensor:
+    """(2, 4, 4): a video step and a large sideways move, each perturbed by ``twist`` (6,)."""
+    base = [([0.03, -0.06, 0.02], [0.08, -0.04, 0.1]), ([0.1, 0.25, -0.05], [-0.6, 0.3, -0.2])]
+    poses = []
+    for axis_angle, translation in base:
+        T = torch.eye(4, dtype=twist.dtype)
+        T[:3, :3] = _rotation(torch.tensor(axis_angle, dtype=twist.dtype) + twist[:3])
+        T[:3, 3] = torch.tensor(translation, dtype=twist.dtype) + twist[3:]
+        poses.append(T)
+    return torch.stack(poses)
+
+
+@pytest.mark.parametrize("dtype, atol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
+def test_fused_render_and_gradients_match_the_pytorch_path(dtype, atol):
+    rgb, sigma, disparity, K = _scene(dtype)
+    twist = torch.zeros(6, dtype=dtype, requires_grad=True)
+    outputs, grads = [], []
+    for use_fused in (True, False):
+        out = render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, _poses(twist), fused=use_fused)
+        weights = torch.linspace(-1, 1, out["rgb"].numel(), dtype=dtype).view_as(out["rgb"])
+        loss = (out["rgb"] * weights).sum() + out["depth"].sum() + 0.5 * out["opacity"].sum()
+        outputs.append(out)
+        grads.append(torch.autograd.grad(loss, (rgb, sigma, twist)))
+    fused_out, torch_out = outputs
+    assert "weights" not in fused_out and "weights" in torch_out  # the fused kernel ran
+    for key in ("rgb", "depth", "opacity", "mask"):
+        assert torch.allclose(fused_out[key], torch_out[key], atol=atol, rtol=0), key
+    assert ((torch_out["mask"] == 0).any(), (torch_out["mask"] == 1).any()) == (True, True)  # samples leave the image
+    for name, ours, ref in zip(("rgb", "sigma", "pose"), *grads):
+        assert ref.abs().max() > 1e-2, name
+        assert torch.allclose(ours, ref, atol=atol * ref.abs().max(), rtol=0), name
+
+
+def test_fused_render_without_autograd_matches():
+    rgb, sigma, disparity, K = _scene(torch.float32)
+    mpi = MPI(rgb=rgb.detach(), sigma=sigma.detach(), disparity=disparity)
+    T = _poses(torch.zeros(6))
+    with torch.inference_mode():
+        ours, ref = render_target(mpi, K, K, T), render_target(mpi, K, K, T, fused=False)
+    assert "weights" not in ours
+    for key in ("rgb", "depth", "opacity"):
+        assert torch.allclose(ours[key], ref[key], atol=2e-5, rtol=0), key
+
+
+def test_fused_kernel_rejects_bad_shapes_with_a_clear_error():
+    rgba = torch.rand(1, 3, 4, 8, 8)
+    u = v = torch.zeros(1, 64, 2)
+    per_plane, per_pixel = torch.ones(1, 3), torch.ones(1, 64)
+    fused.available()
+    with pytest.raises(RuntimeError, match=r"per-pixel inputs must be \(B, HW\)"):
+        torch.ops.mononerf_render.forward(rgba, u, v, per_plane, per_plane, torch.ones(1, 63), per_plane, per_pixel, 1e3, -80.0, 1e-6)
+    with pytest.raises(RuntimeError, match="contiguous CPU tensor of rgba's dtype"):
+        torch.ops.mononerf_render.forward(rgba, u.double(), v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6)
+
+
+def test_fused_renderer_can_be_switched_off():
+    code = "from mononerf.rendering import fused; print(fused.available())"
+    env = {**os.environ, "MONONERF_FUSED_RENDER": "0"}
+    result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "False"
