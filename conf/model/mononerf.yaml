@@ -22,6 +22,6 @@ mpi_decoder:
   pe_freqs: 10            # PE(d) = [d, sin(2^k d), cos(2^k d)], k < pe_freqs -> 21 dims
   sigma_bias: 0.0
   # speed / memory knobs, none changes the function computed (docs/benchmarks.md):
-  channels_last: false    # NHWC convolutions: faster under trainer.precision=bf16-mixed, slower in float32 on CPU
+  channels_last: true     # NHWC convolutions (faster here in float32 and bf16: docs/benchmarks.md)
   plane_chunk: null       # decode this many planes at a time ...
   checkpoint: false       # ... and recompute each chunk's activations in the backward pass (less memory)
