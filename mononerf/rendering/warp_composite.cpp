@@ -8,8 +8,8 @@
 // per task (no two tasks write the same plane, so no atomics).
 //
 // Pixels are processed in SIMD vectors (GCC/Clang vector extensions, 64 bytes: 16 floats or 8
-// doubles); the bilinear taps are AVX-512 gathers where the compiler targets AVX-512, lane loops
-// elsewhere.
+// doubles); where the compiler targets AVX-512, each pair of horizontal neighbours of the bilinear
+// taps is one element of a 64-bit gather, elsewhere the taps are lane loops.
 //
 // Shapes (B batch, D planes, HW target = source pixels, all contiguous):
 //   rgba (B, D, 4, H, W); u, v (B, HW, 2): grid_sample coordinates u + d v of plane disparity d;
@@ -26,6 +26,7 @@
 #include <cmath>
 #include <cstring>
 #include <tuple>
+#include <type_traits>
 #include <vector>
 #if defined(__AVX512F__)
 #include <immintrin.h>
@@ -375,6 +376,9 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
       store(gr.v + (b * HW + p0) * 2, gvx, n, 2, 0);
       store(gr.v + (b * HW + p0) * 2, gvy, n, 2, 1);
     }
+#if defined(__AVX512F__)
+    _mm_sfence();  // the streaming stores are visible to the scatter pass's threads
+#endif
   });
 
   // 2. One plane per task: scatter the sample gradients through the bilinear taps.
