@@ -1,0 +1,25 @@
+"""Errors and warnings raised by the data layer.
+
+Exceptions are built from one message string, so a DataLoader worker's error is re-raised in
+the main process with the same type and a message that names the offending file.
+"""
+
+from pathlib import Path
+
+
+class DatasetFormatError(ValueError):
+    """A dataset file does not follow its format; the message names the file (and line)."""
+
+
+class FrameReadError(OSError):
+    """An image or depth file could not be read or decoded; the message names the file."""
+
+
+class DataWarning(UserWarning):
+    """Part of a dataset was skipped (missing frames, invalid poses, unknown pairs)."""
+
+
+def format_error(path: str | Path, line: int | None, problem: str) -> DatasetFormatError:
+    """``DatasetFormatError("<path>:<line>: <problem>")`` (line omitted when None)."""
+    where = f"{path}:{line}" if line is not None else str(path)
+    return DatasetFormatError(f"{where}: {problem}")

@@ -1,0 +1,149 @@
+"""ScanNet scenes as exported by SensReader (also used for other RGB-D videos in that layout).
+
+Layout of a scene folder ``<root>/<scene>/``::
+
+    color/<i>.jpg                      colour frames (png accepted), i = original frame index
+    depth/<i>.png                      uint16 depth, ``depth_units`` per metre (1000), 0 = invalid
+    pose/<i>.txt                       4×4 camera-to-world, OpenCV axes
+    intrinsic/intrinsic_color.txt      4×4 (or 3×3) pixel K of the colour frames
+
+Any folder of the root with ``color/`` and ``pose/`` is a scene; other folders are ignored.
+Frames are sorted by their index; files not named ``<int>.<ext>`` are ignored. Frames without a
+pose file, with a malformed one, or whose pose holds inf/NaN (tracking failures) or is not rigid
+are dropped with one ``DataWarning`` per scene and reason; a scene whose intrinsics are malformed
+or non-positive, or whose first frame cannot be read, is skipped with a ``DataWarning``. GT depth
+is assumed registered to the colour frame with the same field of view (true of SensReader
+exports), so it is cropped and resized like the colour frame. Timestamps are ``i / fps``.
+"""
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from datamodules.errors import DatasetFormatError, DataWarning, FrameReadError, format_error
+from datamodules.image_io import read_rgb
+from datamodules.sequence import FileSequence, SplitReport, keep_valid_cameras, warn_dropped
+
+COLOR_EXTENSIONS = (".jpg", ".jpeg", ".png")
+
+
+def find_scenes(root: str | Path) -> list[str]:
+    """Sorted names of the scene folders (those holding ``color/`` and ``pose/``) of ``root``."""
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"ScanNet root not found: {root}")
+    return sorted(
+        path.name for path in root.iterdir() if (path / "color").is_dir() and (path / "pose").is_dir()
+    )
+
+
+def read_split_file(path: str | Path) -> list[str]:
+    """Scene names listed one per line (blank lines ignored)."""
+    return [line.strip() for line in Path(path).read_text().splitlines() if line.strip()]
+
+
+def read_matrix(path: str | Path, shapes: tuple[tuple[int, int], ...] = ((4, 4),)) -> np.ndarray:
+    """Whitespace-separated matrix file as float64 (non-finite values are kept)."""
+    try:
+        values = np.array(Path(path).read_text().split(), dtype=np.float64)
+    except ValueError:
+        raise format_error(path, None, "not a whitespace-separated matrix of numbers") from None
+    for shape in shapes:
+        if values.size == shape[0] * shape[1]:
+            return values.reshape(shape)
+    raise format_error(
+        path, None, f"expected a matrix of shape {' or '.join(map(str, shapes))}, found {values.size} numbers"
+    )
+
+
+def _indexed_files(folder: Path, extensions: tuple[str, ...]) -> dict[int, Path]:
+    files = {}
+    for path in folder.iterdir() if folder.is_dir() else ():
+        if path.suffix.lower() in extensions and path.stem.isdigit():
+            files.setdefault(int(path.stem), path)
+    return files
+
+
+def _read_poses(scene_dir: Path, indices: list[int], report: SplitReport) -> tuple[list[int], list[np.ndarray]]:
+    """The frames of ``indices`` with a readable 4×4 pose file, and their poses."""
+    where = f"ScanNet scene {scene_dir}"
+    kept, poses, dropped = [], [], {"without a pose file": [], "with a malformed pose file": []}
+    for index in indices:
+        pose_path = scene_dir / "pose" / f"{index}.txt"
+        if not pose_path.is_file():
+            dropped["without a pose file"].append(f"pose/{index}.txt")
+            continue
+        try:
+            poses.append(read_matrix(pose_path))
+        except DatasetFormatError:
+            dropped["with a malformed pose file"].append(f"pose/{index}.txt")
+            continue
+        kept.append(index)
+    for reason, files in dropped.items():
+        if files:
+            warn_dropped(where, reason, files, report)
+    return kept, poses
+
+
+def _normalised_intrinsics(scene_dir: Path, first_frame: Path) -> np.ndarray:
+    """(fx/W, fy/H, cx/W, cy/H) of the scene's colour camera; raises ``DatasetFormatError``
+    (malformed or non-positive focal lengths) or ``FrameReadError`` (first frame unreadable)."""
+    path = scene_dir / "intrinsic" / "intrinsic_color.txt"
+    K = read_matrix(path, ((4, 4), (3, 3)))[:3, :3]
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise format_error(path, None, f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
+    height, width = read_rgb(first_frame).shape[:2]
+    return np.array([K[0, 0] / width, K[1, 1] / height, K[0, 2] / width, K[1, 2] / height])
+
+
+def load_scene(
+    scene_dir: str | Path, report: SplitReport, depth_units: float = 1000.0, fps: float = 30.0
+) -> FileSequence | None:
+    """Index one scene folder; None (recorded in ``report``) when no frame has a valid pose or
+    the scene's camera cannot be read."""
+    scene_dir = Path(scene_dir)
+    colors = _indexed_files(scene_dir / "color", COLOR_EXTENSIONS)
+    depths = _indexed_files(scene_dir / "depth", (".png",))
+    indices, poses = _read_poses(scene_dir, sorted(colors), report)
+    if indices:
+        labels = [f"pose/{index}.txt" for index in indices]
+        c2w = np.stack(poses)
+        keep = keep_valid_cameras(f"ScanNet scene {scene_dir}", labels, None, c2w, report)
+        indices, c2w = [i for i, k in zip(indices, keep) if k], c2w[keep]
+    if not indices:
+        report.skipped_sequences["without a frame with a valid pose"] += 1
+        return None
+    try:
+        normalised = _normalised_intrinsics(scene_dir, colors[indices[0]])
+    except (DatasetFormatError, FrameReadError) as err:
+        warnings.warn(f"ScanNet: skipping scene {scene_dir.name}: {err}", DataWarning, stacklevel=2)
+        report.skipped_sequences["with an unreadable camera or first frame"] += 1
+        return None
+    return FileSequence(
+        name=scene_dir.name,
+        frame_ids=[str(index) for index in indices],
+        timestamps=np.array(indices, dtype=np.float64) / fps,
+        intrinsics=np.tile(normalised, (len(indices), 1)),
+        c2w=c2w,
+        image_paths=[str(colors[index]) for index in indices],
+        depth_paths=[str(depths[index]) if index in depths else None for index in indices],
+        depth_units=depth_units,
+    )
+
+
+def load_scenes(
+    root: str | Path, names: list[str], report: SplitReport, depth_units: float, fps: float
+) -> list[FileSequence]:
+    """Index the named scenes of ``root``; a name without a scene folder raises."""
+    root = Path(root)
+    sequences = []
+    for name in names:
+        if not (root / name / "color").is_dir():
+            raise FileNotFoundError(
+                f"ScanNet scene {name!r} listed for {report.split} has no folder {root / name / 'color'}"
+            )
+        sequence = load_scene(root / name, report, depth_units, fps)
+        if sequence is not None:
+            sequences.append(sequence)
+    return sequences

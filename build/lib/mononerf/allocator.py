@@ -1,0 +1,41 @@
+"""Keep freed host memory mapped, so large CPU tensors do not page-fault on every allocation.
+
+glibc serves allocations above its mmap threshold (at most 32 MB) with a fresh ``mmap`` and gives
+them back with ``munmap`` when freed. An MPI at 256×256 with 64 planes is 67 MB per tensor, and a
+rendered view or a training step allocates dozens of such tensors: each one is mapped again, and
+the kernel zero-fills it page by page on first touch. Measured on the 2-core benchmark machine
+(docs/benchmarks.md): 136 000 page faults and 0.32 s of system time per novel view against 0.22 s
+of actual work. Serving every allocation from the heap and never trimming it back keeps the pages
+mapped for the next tensor of the same size (the peak resident memory stays that of the largest
+live set; memory is returned to the system when the process ends).
+
+Importing ``mononerf`` applies it (glibc on Linux only; elsewhere nothing changes). Set
+``MONONERF_SYSTEM_MALLOC=1`` to keep the C library's defaults.
+"""
+
+import ctypes
+import ctypes.util
+import logging
+import os
+import sys
+
+log = logging.getLogger(__name__)
+
+M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4  # mallopt parameters, <malloc.h>
+TRIM_THRESHOLD = 2**31 - 1  # bytes of free memory at the top of the heap kept mapped (mallopt takes an int)
+
+
+def keep_freed_memory() -> bool:
+    """Disable glibc's mmap for large blocks and its heap trimming; True if applied."""
+    if not sys.platform.startswith("linux") or os.environ.get("MONONERF_SYSTEM_MALLOC") == "1":
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc (musl has no mallopt)
+        return False
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    applied = mallopt(M_MMAP_MAX, 0) == 1 and mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1
+    if not applied:
+        log.warning("mallopt refused the allocator settings; large tensors page-fault on every allocation")
+    return applied

@@ -1,0 +1,71 @@
+"""Start-up validation of a composed config and construction of the training objects.
+
+Every check raises ``ConfigError`` with one line naming the key, the value and what is allowed,
+before any data is read or any network is built.
+"""
+
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from mononerf.lit.module import MonoNeRFModule
+
+BACKBONE_STRIDE = 32
+
+
+class ConfigError(ValueError):
+    """An impossible or inconsistent configuration value."""
+
+
+def _require(ok: bool, message: str):
+    if not ok:
+        raise ConfigError(message)
+
+
+def validate_model(model: DictConfig):
+    """Check the ``model`` group."""
+    _require(int(model.num_planes) >= 2, f"model.num_planes must be an integer >= 2, got {model.num_planes}")
+    bad_steps = model.get("max_bad_steps", 20)
+    _require(int(bad_steps) >= 1, f"model.max_bad_steps must be an integer >= 1, got {bad_steps}")
+    lo, hi = float(model.min_depth), float(model.max_depth)
+    _require(0 < lo < hi, f"model.min_depth/max_depth must satisfy 0 < min_depth < max_depth, got {lo}/{hi}")
+    _require(1 <= int(model.num_scales) <= 4, f"model.num_scales must be in 1..4, got {model.num_scales}")
+
+
+def validate_data(data: DictConfig):
+    """Check the ``data`` group (image size, ratio, root)."""
+    size = list(data.image_size)
+    _require(
+        len(size) == 2 and all(int(s) % BACKBONE_STRIDE == 0 and int(s) > 0 for s in size),
+        f"data.image_size must be [H, W] with positive multiples of {BACKBONE_STRIDE} (the backbone stride), got {size}",
+    )
+    ratio = float(data.get("ratio", 1.0))
+    _require(0.0 < ratio <= 1.0, f"data.ratio must be in (0, 1], got {ratio}")
+    root = Path(str(data.root))
+    _require(root.is_dir(), f"data.root does not exist or is not a folder: {root}")
+
+
+def validate(cfg: DictConfig):
+    """Validate the parts of a train/eval config that would otherwise fail late or silently."""
+    validate_model(cfg.model)
+    validate_data(cfg.data)
+
+
+def module_kwargs(cfg: DictConfig) -> dict:
+    """Arguments of ``MonoNeRFModule`` from a composed training config."""
+    net = OmegaConf.to_container(cfg.model, resolve=True)
+    calibration = bool(net.pop("calibration"))
+    max_bad_steps = int(net.pop("max_bad_steps", 20))
+    return dict(
+        net=net,
+        loss=OmegaConf.to_container(cfg.loss, resolve=True),
+        optimizer=OmegaConf.to_container(cfg.optim.optimizer, resolve=True),
+        scheduler=OmegaConf.to_container(cfg.optim.scheduler, resolve=True) if cfg.optim.get("scheduler") else None,
+        calibration=calibration,
+        max_bad_steps=max_bad_steps,
+    )
+
+
+def build_module(cfg: DictConfig) -> MonoNeRFModule:
+    """The LightningModule described by ``cfg``."""
+    return MonoNeRFModule(**module_kwargs(cfg))

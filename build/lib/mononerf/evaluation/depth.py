@@ -1,0 +1,73 @@
+"""Single-image depth evaluation (Eigen metrics with per-image median scaling).
+
+Batches are single-frame clips (``task=depth``) with GT depth at its native resolution. The model's
+prediction is the rendered source depth D̂_s (``depth_source="rendered"``, the MPI rendered at the
+identity pose) or the monocular depth head (``"monocular"``). Predictions are resized to the GT
+resolution (bilinear on disparity) before the metrics. Baseline: a constant depth map, which median
+scaling turns into each image's GT median.
+"""
+
+from typing import Literal, Optional
+
+import torch
+
+from mononerf.evaluation import io
+from mononerf.evaluation.base import Evaluation
+from mononerf.metrics.depth import METRIC_NAMES, NYU_EIGEN_CROP, DepthMetrics, resize_to
+
+
+def gt_depths(batch: dict) -> list[torch.Tensor]:
+    """GT depth of the first frame of every clip, each (1, 1, h, w)."""
+    if "depth" not in batch:
+        raise KeyError("the depth task needs GT depth in the batch (data.load_depth=true)")
+    return [d[:1] for d in batch["depth"]]
+
+
+class DepthEvaluation(Evaluation):
+    """Depth protocol. ``crop="auto"`` applies the NYU Eigen crop to NYU data and no crop otherwise."""
+
+    def __init__(
+        self,
+        model: Optional[torch.nn.Module] = None,
+        predictions: Optional[str] = None,
+        export: Optional[str] = None,
+        depth_source: Literal["rendered", "monocular"] = "rendered",
+        min_depth: float = 0.1,
+        max_depth: float = 10.0,
+        median_scaling: bool = True,
+        crop=None,
+        dataset_kind: Optional[str] = None,
+    ):
+        super().__init__(model, predictions, export)
+        if depth_source not in ("rendered", "monocular"):
+            raise ValueError(f"depth_source must be 'rendered' or 'monocular', got {depth_source!r}")
+        if crop == "auto":
+            crop = NYU_EIGEN_CROP if dataset_kind == "nyu" else None
+        self.depth_source = depth_source
+        self.metrics = DepthMetrics(min_depth, max_depth, median_scaling, crop)
+        self.baseline = DepthMetrics(min_depth, max_depth, True, crop)
+
+    def predict(self, batch: dict) -> torch.Tensor:
+        """Model depth (B, 1, H, W) at the working resolution for the first frame of every clip."""
+        images, K = batch["images"][:, 0], batch["K"][:, 0]
+        if self.depth_source == "monocular":
+            return self.model.predict_depth(images)
+        return self.model.render_source_depth(self.model.build_mpi(images), K)
+
+    def update(self, batch: dict) -> None:
+        frames = [ids[0] for ids in batch["frame_ids"]]
+        if self.model is not None:
+            preds = list(self.predict(batch)[:, None])
+        else:
+            preds = [io.load_depth(self.predictions, seq, frame) for seq, frame in zip(batch["sequence"], frames)]
+        for pred, gt, seq, frame in zip(preds, gt_depths(batch), batch["sequence"], frames):
+            pred = resize_to(pred.to(gt), gt.shape[-2:])
+            self.metrics.update(pred, gt)
+            self.baseline.update(torch.ones_like(gt), gt)
+            if self.export is not None:
+                io.save_depth(self.export, seq, frame, pred)
+            self.n_samples += 1
+
+    def finish(self) -> tuple[dict, dict]:
+        baseline = self.baseline.compute()
+        return self.metrics.compute(), {name: baseline[name] for name in METRIC_NAMES}

@@ -1,0 +1,142 @@
+"""Run one evaluation task from a composed config (``eval.py``, or after training)."""
+
+import logging
+from pathlib import Path
+from typing import Optional
+
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from mononerf.evaluation import io
+from mononerf.files import write_atomic
+from mononerf.lit.checkpoint_io import load_module
+from mononerf.evaluation.base import Evaluation
+from mononerf.evaluation.depth import DepthEvaluation
+from mononerf.evaluation.nvs import NVSEvaluation
+from mononerf.evaluation.pose import PoseEvaluation
+
+log = logging.getLogger(__name__)
+
+PROTOCOLS = {"depth": DepthEvaluation, "pose": PoseEvaluation, "nvs": NVSEvaluation}
+TASK_CONFIGS = Path(__file__).resolve().parents[2] / "conf" / "task"
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` → the first CUDA device if there is one, else the CPU."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def load_model(ckpt_path: str, device: torch.device) -> torch.nn.Module:
+    """The ``MonoNeRF`` network of a ``MonoNeRFModule`` checkpoint, in eval mode on ``device``
+    (``CheckpointError``, one line naming ``ckpt_path``, when it cannot be used)."""
+    return load_module(ckpt_path, device)[0].model
+
+
+def build_evaluation(cfg: DictConfig, model: Optional[torch.nn.Module], out_dir: Path) -> Evaluation:
+    """The protocol of ``cfg.task`` with its options; plots and grids go to ``out_dir``."""
+    task = OmegaConf.to_container(cfg.task, resolve=True)
+    name = task.pop("name")
+    task.pop("data", None)
+    placed = {
+        "depth": {"dataset_kind": cfg.data.get("kind")},
+        "pose": {"plots_dir": str(out_dir / "plots")},
+        "nvs": {"grid_path": str(out_dir / "nvs_grid.png")},
+    }[name]
+    export = cfg.export_dir if cfg.export else None
+    return PROTOCOLS[name](model=model, predictions=cfg.predictions, export=export, **task, **placed)
+
+
+def evaluate(cfg: DictConfig, datamodule=None) -> dict:
+    """Evaluate ``cfg.ckpt_path`` (or the saved ``cfg.predictions``) on the test loader of ``cfg.data``.
+
+    Writes ``results.json`` / ``results.md`` to ``cfg.paths.output_dir``; returns ``metrics``,
+    ``baseline`` and ``meta`` (task, checkpoint, dataset, sample count, config) as plain dicts.
+    ``datamodule`` replaces the one ``cfg.data`` describes (anything with ``setup`` and
+    ``test_dataloader``).
+    """
+    if (cfg.get("ckpt_path") is None) == (cfg.get("predictions") is None):
+        raise ValueError("give exactly one of ckpt_path=<checkpoint> or predictions=<folder>")
+    if cfg.predictions is not None and not Path(cfg.predictions).is_dir():
+        raise FileNotFoundError(f"predictions: no such folder: {cfg.predictions}")
+    device = resolve_device(cfg.device)
+    model = load_model(cfg.ckpt_path, device) if cfg.ckpt_path is not None else None
+    if datamodule is None:
+        datamodule = instantiate(cfg.data, **OmegaConf.to_container(cfg.task.data, resolve=True))
+    datamodule.setup("test")
+    out_dir = Path(cfg.paths.output_dir)
+    evaluation = build_evaluation(cfg, model, out_dir)
+    evaluation.to(device)
+    with torch.no_grad():
+        for i, batch in enumerate(datamodule.test_dataloader()):
+            if cfg.get("limit_batches") is not None and i >= cfg.limit_batches:
+                break
+            evaluation.update(io.to_device(batch, device))
+    metrics, baseline = evaluation.finish()
+    meta = {
+        "task": cfg.task.name,
+        "checkpoint": cfg.ckpt_path,
+        "predictions": cfg.predictions,
+        "dataset": {key: cfg.data.get(key) for key in ("kind", "root", "test_split")},
+        "n_samples": evaluation.n_samples,
+        **evaluation.meta(),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+    }
+    table = io.write_results(out_dir, metrics, baseline, meta)
+    log.info("%s evaluation of %d samples (results in %s):\n%s", cfg.task.name, evaluation.n_samples, out_dir, table)
+    return io.plain({"metrics": metrics, "baseline": baseline, "meta": meta})
+
+
+HEADLINES = {
+    "depth": [("abs_rel", "abs_rel", "constant depth"), ("a1", "a1", "constant depth")],
+    "pose": [
+        ("ate_rmse", "ate_rmse", "zero motion"),
+        ("ate_rmse", "constant_velocity_ate_rmse", "constant velocity"),
+    ],
+    "nvs": [("psnr", "psnr", "copy source"), ("ssim", "ssim", "copy source"), ("lpips", "lpips", "copy source")],
+}
+
+
+def summary_table(results: dict) -> str:
+    """One markdown table of the headline metrics of several tasks, each next to its trivial baseline.
+
+    ``results`` maps a task name to the dict returned by ``evaluate``.
+    """
+    lines = ["| task | metric | model | baseline | baseline value |", "|---|---|---|---|---|"]
+    for task, result in results.items():
+        for metric, baseline_key, baseline_name in HEADLINES.get(task, []):
+            model_value, base_value = result["metrics"].get(metric), result["baseline"].get(baseline_key)
+            lines.append(
+                f"| {task} | {metric} | {io.cell(model_value)} | {baseline_name} | {io.cell(base_value)} |"
+            )
+    return "\n".join(lines)
+
+
+def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict:
+    """Run every task of ``cfg.eval_tasks`` on the training config's data with the task defaults of
+    ``conf/task/``; results go to ``<output_dir>/eval/<task>/`` and a combined table to
+    ``<output_dir>/eval/summary.md``. Returns ``test/<task>/<metric>``."""
+    flat, results = {}, {}
+    for name in cfg.eval_tasks:
+        eval_cfg = OmegaConf.create(
+            {
+                "task": OmegaConf.load(TASK_CONFIGS / f"{name}.yaml"),
+                "data": OmegaConf.to_container(cfg.data, resolve=True),
+                "paths": {"output_dir": str(Path(cfg.paths.output_dir) / "eval" / name)},
+                "ckpt_path": ckpt_path,
+                "predictions": None,
+                "export": False,
+                "export_dir": None,
+                "device": "auto",
+                "limit_batches": None,
+            }
+        )
+        results[name] = evaluate(eval_cfg)
+        flat.update({f"test/{name}/{k}": v for k, v in results[name]["metrics"].items() if isinstance(v, (int, float))})
+    table = summary_table(results)
+    summary = Path(cfg.paths.output_dir) / "eval" / "summary.md"
+    write_atomic(summary, f"Held-out test split of {cfg.data.root}, checkpoint {ckpt_path}\n\n{table}\n")
+    log.info("results on the test split (%s):\n%s", summary, table)
+    return flat

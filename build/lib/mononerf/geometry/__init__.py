@@ -1,0 +1,1 @@
+"""Camera geometry: rigid poses, intrinsics, disparity planes and plane-induced homographies."""

@@ -1,0 +1,1 @@
+"""Lightning wrappers: the training module and callbacks."""

@@ -1,0 +1,58 @@
+"""Checkpoint files: written atomically on any local file system, and read back with checks.
+
+Lightning's own save writes through an fsspec transaction whose temporary file lives in the
+system temp folder; when that is another file system than the run folder (a local /tmp and a
+network output folder, as on most clusters), the final move is a copy into the target, and a
+job killed during it leaves a truncated ``last.ckpt``. Here the temporary file sits next to the
+target, so the rename is atomic. Remote URLs keep Lightning's behaviour.
+"""
+
+import io
+from pathlib import Path
+from typing import Any, Optional
+
+import torch
+from lightning.fabric.utilities.cloud_io import _is_local_file_protocol
+from lightning.pytorch.plugins.io import TorchCheckpointIO
+
+from mononerf.files import write_atomic
+from mononerf.lit.module import MonoNeRFModule
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: the message is one line naming ``ckpt_path``."""
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """``TorchCheckpointIO`` whose local saves are write-to-temporary-then-rename."""
+
+    def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options: Optional[Any] = None) -> None:
+        if not _is_local_file_protocol(path) or storage_options is not None:
+            return super().save_checkpoint(checkpoint, path, storage_options)
+        buffer = io.BytesIO()
+        torch.save(checkpoint, buffer)
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, buffer.getvalue())
+
+
+def load_module(path: str | Path, device: torch.device):
+    """The ``MonoNeRFModule`` of a ``train.py`` checkpoint (eval mode, on ``device``) and the raw
+    checkpoint dict; ``CheckpointError`` when the file is missing, unreadable, foreign, or holds
+    weights that do not fit the model its hyper-parameters describe."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"ckpt_path={path}: no such checkpoint file")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # torch reports truncated or foreign files with several exception types
+        raise CheckpointError(f"ckpt_path={path}: not a readable checkpoint ({type(err).__name__})") from None
+    hparams = checkpoint.get("hyper_parameters") if isinstance(checkpoint, dict) else None
+    if not isinstance(hparams, dict) or "net" not in hparams or "state_dict" not in checkpoint:
+        raise CheckpointError(f"ckpt_path={path}: not a MonoNeRFModule checkpoint (no model hyper-parameters)")
+    try:
+        module = MonoNeRFModule(**hparams)
+        module.load_state_dict(checkpoint["state_dict"])
+    except (TypeError, RuntimeError, ValueError, KeyError) as err:
+        reason = " ".join(str(err).split())[:240] or type(err).__name__
+        raise CheckpointError(f"ckpt_path={path}: incompatible with this model code ({reason})") from None
+    return module.to(device).eval(), checkpoint

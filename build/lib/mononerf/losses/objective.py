@@ -1,0 +1,89 @@
+"""The full MonoNeRF objective: reconstruction + smoothness + auto scale calibration."""
+
+from dataclasses import dataclass
+
+import torch
+
+from mononerf.losses.calibration import inverse_depth_consistency, reprojection
+from mononerf.losses.photometric import dssim_map, l1_map, masked_mean
+from mononerf.losses.smoothness import edge_aware_smoothness
+from mononerf.images import resize_like
+
+
+CONSIST_GRADIENTS = ("scale", "both")
+
+
+@dataclass
+class LossWeights:
+    """Weights of the terms (see README, "Choices not fixed by the paper"). Scales s > 0 are weighted
+    by ``scale_decay^s``. ``consist_grad``: "scale" (default) lets ``L_consist`` reach the monocular
+    depth only through each image's mean disparity (its scale), "both" through every pixel; the MPI
+    gets the full gradient either way."""
+
+    l1: float = 1.0
+    ssim: float = 1.0
+    ssim_window: int = 7
+    smooth: float = 0.01
+    smooth_mono: float = 0.001
+    consist: float = 1.0
+    reproj: float = 1.0
+    automask: bool = True
+    scale_decay: float = 1.0
+    consist_grad: str = "scale"
+
+    def __post_init__(self):
+        if self.consist_grad not in CONSIST_GRADIENTS:
+            raise ValueError(f"loss.consist_grad must be one of {CONSIST_GRADIENTS}, got {self.consist_grad!r}")
+
+
+def scale_only_gradient(depth: torch.Tensor) -> torch.Tensor:
+    """``depth`` (B,1,H,W) whose gradient reaches the network only through each image's mean disparity.
+
+    Forward value unchanged; backward: the shape of the monocular disparity is left to ``L_reproj``
+    and only its scale is calibrated against the MPI.
+    """
+    disp = 1.0 / depth
+    mean = disp.mean(dim=(1, 2, 3), keepdim=True)
+    return 1.0 / (disp.detach() * (mean / mean.detach()))
+
+
+class MonoNeRFObjective:
+    """Computes every term from a batch and the model outputs.
+
+    ``calibration=False`` removes ``consist`` and ``reproj`` (the ablation) and nothing else.
+    Returns a dict of scalar tensors: the weighted ``total`` and each unweighted term.
+    """
+
+    def __init__(self, weights: LossWeights, calibration: bool = True):
+        self.w, self.calibration = weights, calibration
+
+    def __call__(self, batch: dict, out: dict) -> dict:
+        images, K = batch["images"], batch["K"]
+        s, targets = out["source_index"], out["target_index"]
+        source = images[:, s]
+        tgt = images[:, targets].flatten(0, 1)
+        terms = {k: source.new_zeros(()) for k in ("l1", "ssim", "smooth", "smooth_mono", "consist", "reproj")}
+        total_scale_weight = 0.0
+        for scale, (rs, rt) in enumerate(zip(out["source"], out["target"])):
+            sw = self.w.scale_decay**scale
+            total_scale_weight += sw
+            size = rt["rgb"].shape[-2:]
+            tgt_s, src_s = resize_like(tgt, size), resize_like(source, size)
+            terms["l1"] += sw * masked_mean(l1_map(rt["rgb"], tgt_s), rt["mask"])
+            terms["ssim"] += sw * masked_mean(dssim_map(rt["rgb"], tgt_s, self.w.ssim_window), rt["mask"])
+            disp_rendered = 1.0 / rs["depth"].clamp_min(1e-3)
+            terms["smooth"] += sw * edge_aware_smoothness(disp_rendered, src_s) / 2**scale
+            terms["smooth_mono"] += sw * edge_aware_smoothness(out["mono_disp"][scale], src_s) / 2**scale
+            if self.calibration:
+                mono_depth = out["mono_depth"][scale]
+                if self.w.consist_grad == "scale":
+                    mono_depth = scale_only_gradient(mono_depth)
+                terms["consist"] += sw * inverse_depth_consistency(mono_depth, rs["depth"])
+                depth_full = 1.0 / resize_like(out["mono_disp"][scale], source.shape[-2:])
+                loss, selection = reprojection(
+                    source, images[:, targets], depth_full, out["T_s2t"], K[:, s], self.w.automask
+                )
+                terms["reproj"] += sw * loss
+        terms = {k: v / total_scale_weight for k, v in terms.items()}
+        terms["total"] = sum(getattr(self.w, k) * terms[k] for k in ("l1", "ssim", "smooth", "smooth_mono", "consist", "reproj"))
+        return terms

@@ -1,0 +1,1 @@
+"""Networks of MonoNeRF: depth encoder, pose encoder, multiplane NeRF decoder and the autoencoder."""

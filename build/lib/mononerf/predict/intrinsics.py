@@ -1,0 +1,88 @@
+"""The camera of the input: given intrinsics, a RealEstate10K camera file, or a field-of-view guess.
+
+Intrinsics are kept normalised as in RealEstate10K, ``(fx/W, fy/H, cx/W, cy/H)`` at the input
+resolution, and turned into pixel ``K`` at the working resolution by the data layer's rule
+(``datamodules.transforms.pixel_intrinsics``), so crops and resizes follow docs/conventions.md.
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from datamodules.transforms import Box, pixel_intrinsics
+from mononerf.predict.errors import PredictError
+
+CAMERA_LINE_FIELDS = 19  # timestamp fx fy cx cy 0 0 + 12 numbers of the 3x4 world-to-camera matrix
+
+
+def parse_intrinsics(value, source_hw: tuple[int, int]) -> np.ndarray:
+    """Normalised intrinsics from ``fx,fy,cx,cy``: pixels at the input resolution, or already
+    normalised (fx, cx by the width, fy, cy by the height) when all four are below 2."""
+    parts = value.replace(",", " ").split() if isinstance(value, str) else value
+    try:
+        numbers = np.array([float(v) for v in parts], dtype=np.float64)
+    except (TypeError, ValueError):
+        numbers = np.array([])
+    if numbers.shape != (4,) or not np.all(np.isfinite(numbers)) or numbers[0] <= 0 or numbers[1] <= 0:
+        raise PredictError(f"intrinsics={value}: expected four numbers fx,fy,cx,cy with fx, fy > 0")
+    if np.all(numbers < 2):
+        return numbers
+    height, width = source_hw
+    return numbers / np.array([width, height, width, height], dtype=np.float64)
+
+
+def camera_file_intrinsics(path: str | Path) -> np.ndarray:
+    """Normalised intrinsics of the first camera line of a RealEstate10K camera file (or of a file
+    holding camera lines only)."""
+    path = Path(path)
+    if not path.is_file():
+        raise PredictError(f"camera_file={path}: no such file")
+    for line in path.read_text().splitlines():
+        fields = line.split()
+        if len(fields) == CAMERA_LINE_FIELDS:
+            try:
+                numbers = np.array([float(v) for v in fields[1:5]], dtype=np.float64)
+            except ValueError:
+                break
+            if np.all(np.isfinite(numbers)) and numbers[0] > 0 and numbers[1] > 0:
+                return numbers
+            break
+    raise PredictError(
+        f"camera_file={path}: no RealEstate10K camera line "
+        f"('timestamp fx fy cx cy 0 0' + 12 pose numbers, intrinsics normalised)"
+    )
+
+
+def fov_intrinsics(fov_deg: float, source_hw: tuple[int, int]) -> np.ndarray:
+    """Normalised intrinsics of a camera with horizontal field of view ``fov_deg``, square pixels
+    and the principal point at the image centre."""
+    if not 0 < fov_deg < 180:
+        raise PredictError(f"fov_deg={fov_deg}: must be in (0, 180) degrees")
+    height, width = source_hw
+    fx = 0.5 / math.tan(math.radians(fov_deg) / 2)
+    return np.array([fx, fx * width / height, 0.5, 0.5], dtype=np.float64)
+
+
+def choose_intrinsics(
+    intrinsics, camera_file, fov_deg: float, source_hw: tuple[int, int]
+) -> tuple[np.ndarray, str]:
+    """Normalised intrinsics and a line saying where they came from."""
+    if intrinsics is not None and camera_file is not None:
+        raise PredictError(f"intrinsics={intrinsics}, camera_file={camera_file}: give one of them, not both")
+    if intrinsics is not None:
+        norm, origin = parse_intrinsics(intrinsics, source_hw), "given intrinsics"
+    elif camera_file is not None:
+        norm, origin = camera_file_intrinsics(camera_file), f"camera file {camera_file}"
+    else:
+        norm = fov_intrinsics(float(fov_deg), source_hw)
+        origin = f"guess from a {float(fov_deg):g} deg horizontal field of view"
+    height, width = source_hw
+    fx, fy, cx, cy = norm * np.array([width, height, width, height])
+    return norm, f"{origin}: fx={fx:.1f} fy={fy:.1f} cx={cx:.1f} cy={cy:.1f} px at {width}x{height}"
+
+
+def working_K(norm: np.ndarray, source_hw: tuple[int, int], box: Box, size: tuple[int, int]) -> torch.Tensor:
+    """(3, 3) float32 pixel intrinsics at the working resolution ``size``."""
+    return torch.from_numpy(pixel_intrinsics(norm, source_hw, box, size)).float()

@@ -1,0 +1,204 @@
+"""``predict.py``: one checkpoint on one video → depth maps, camera trajectory, novel views.
+
+Steps: load the checkpoint and its working resolution; read and subsample the input; choose the
+intrinsics; optionally fine-tune on the clip's 3-frame clips; write depth maps, the TUM trajectory
+and its plot, a novel-view video of one frame and, with ``viewer=true``, its multiplane image.
+Everything written is listed in ``summary.json`` and printed at the end.
+"""
+
+import json
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from rich.console import Console
+from rich.progress import track as rich_track
+from rich.table import Table
+
+from mononerf.evaluation.io import write_tum
+from mononerf.evaluation.runner import resolve_device
+from mononerf.predict import inference, outputs
+from mononerf.predict.camera_path import PATHS, camera_path
+from mononerf.predict.checkpoint import load_checkpoint
+from mononerf.predict.errors import PredictError
+from mononerf.predict.finetune import finetune
+from mononerf.predict.inputs import read_frames
+from mononerf.predict.intrinsics import choose_intrinsics, working_K
+from mononerf.predict.viewer import export_viewer
+
+MIN_POSE_FRAMES = 3
+DEPTH_SOURCES = ("rendered", "monocular")
+
+console = Console(soft_wrap=True)
+
+
+def track(iterable, description: str, total: int | None):
+    """A transient progress bar on a terminal; nothing in logs and pipes."""
+    if not console.is_terminal:
+        return iterable
+    return rich_track(iterable, description=description, total=total, console=console, transient=True)
+
+
+def check_options(cfg: DictConfig) -> None:
+    """One-line errors for missing or impossible option values."""
+    for key in ("input", "ckpt_path"):
+        if OmegaConf.is_missing(cfg, key) or cfg[key] in (None, ""):
+            usage = "python predict.py input=<video | image folder | image> ckpt_path=<ckpt>"
+            raise PredictError(f"{key}: required ({usage})")
+    rules = [
+        ("fps", cfg.fps is None or cfg.fps > 0, "a positive frame rate or null"),
+        ("input_fps", cfg.input_fps is None or cfg.input_fps > 0, "a positive frame rate or null"),
+        ("max_frames", cfg.max_frames is None or cfg.max_frames >= 1, "a positive integer or null"),
+        ("path", cfg.path in PATHS, f"one of {', '.join(PATHS)}"),
+        ("depth_source", cfg.depth_source in DEPTH_SOURCES, f"one of {', '.join(DEPTH_SOURCES)}"),
+        ("finetune_steps", cfg.finetune_steps >= 0, "an integer >= 0"),
+        ("path_frames", cfg.path_frames >= 2, "an integer >= 2"),
+        ("clip_gap", cfg.clip_gap >= 1, "an integer >= 1"),
+        ("batch_size", cfg.batch_size >= 1, "an integer >= 1"),
+    ]
+    for key, ok, allowed in rules:
+        if not ok:
+            raise PredictError(f"{key}={cfg[key]}: must be {allowed}")
+
+
+def check_frames(cfg: DictConfig, count: int, kind: str) -> int:
+    """The chosen frame; raises when the clip is too short for what was asked."""
+    if kind != "image" and count < MIN_POSE_FRAMES:
+        raise PredictError(
+            f"input={cfg.input}: {count} frame(s) kept (fps={cfg.fps}), the camera trajectory needs at least "
+            f"{MIN_POSE_FRAMES}; raise fps, or pass a single image for depth and novel views only"
+        )
+    if kind == "image" and (cfg.finetune_steps > 0 or cfg.path == "trajectory"):
+        what = "finetune_steps" if cfg.finetune_steps > 0 else "path=trajectory"
+        raise PredictError(
+            f"input={cfg.input}: {what} needs a video of at least {MIN_POSE_FRAMES} frames, got one image"
+        )
+    frame = count // 2 if cfg.frame is None else int(cfg.frame)
+    if not 0 <= frame < count:
+        raise PredictError(f"frame={cfg.frame}: must be in 0..{count - 1} (the kept frames)")
+    return frame
+
+
+def predict(cfg: DictConfig) -> dict:
+    """Run the steps of the module docstring; returns the summary (also ``<out>/summary.json``)."""
+    check_options(cfg)
+    out = Path(cfg.out)
+    device = resolve_device(cfg.device)
+    loaded = load_checkpoint(cfg.ckpt_path, device, cfg.size)
+    module, model = loaded.module, loaded.module.model
+    height, width = loaded.size
+    origin = "the checkpoint" if loaded.size_from_checkpoint else "size="
+    console.print(f"model: {cfg.ckpt_path} ({model.num_planes} planes), "
+                  f"working resolution {width}x{height} from {origin}")
+
+    frames = read_frames(cfg.input, loaded.size, loaded.resize, cfg.fps, cfg.max_frames, cfg.input_fps, track)
+    count, images = len(frames.images), frames.images
+    source_h, source_w = frames.source_hw
+    console.print(f"input: {cfg.input} ({frames.kind}, {source_w}x{source_h}), {count} frame(s) kept")
+    frame = check_frames(cfg, count, frames.kind)
+    norm, intrinsics_origin = choose_intrinsics(cfg.intrinsics, cfg.camera_file, cfg.fov_deg, frames.source_hw)
+    console.print(f"intrinsics: {intrinsics_origin}")
+    K = working_K(norm, frames.source_hw, frames.box, loaded.size)
+
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {
+        "input": str(cfg.input),
+        "checkpoint": str(cfg.ckpt_path),
+        "kind": frames.kind,
+        "frames": count,
+        "working_size": [height, width],
+        "intrinsics": intrinsics_origin,
+        "K": K.tolist(),
+        "frame": frame,
+        "frame_name": frames.names[frame],
+        "files": {},
+    }
+    files = summary["files"]
+
+    clips = inference.clip_indices(count, min(int(cfg.clip_gap), (count - 1) // 2)) if count >= MIN_POSE_FRAMES else []
+    if clips:
+        adapt(cfg, module, images, K, clips, summary)
+    depths = inference.depth_maps(model, images, K, cfg.batch_size, cfg.depth_source, track)
+    files["depth"], files["depth_preview"] = [
+        [str(p) for p in paths] for paths in outputs.write_depths(out, frames.names, depths)
+    ]
+    c2w = write_trajectory(cfg, model, frames, out, summary) if frames.kind != "image" else None
+    mpi, amplitude = write_novel_views(cfg, model, images[frame], K, depths[frame], c2w, frame, out, summary)
+    if cfg.viewer:
+        files["viewer"] = [str(p) for p in export_viewer(out / "viewer", mpi, K, amplitude)]
+
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    files["summary"] = str(out / "summary.json")
+    print_summary(summary, out)
+    return summary
+
+
+def adapt(cfg: DictConfig, module, images: torch.Tensor, K: torch.Tensor, clips: list, summary: dict) -> None:
+    """The photometric error on the clips, fine-tuning (``finetune_steps`` > 0) and the error after it."""
+    model = module.model
+    before = inference.photometric_error(model, images, K, clips, cfg.batch_size)
+    if cfg.finetune_steps == 0:
+        summary["photometric_error"] = before
+        console.print(f"photometric error (mean L1 of rendered targets): {before:.4f}")
+        return
+    losses = finetune(module, images, K, clips, int(cfg.finetune_steps), float(cfg.lr),
+                      int(cfg.finetune_batch_size), int(cfg.seed), track)
+    after = inference.photometric_error(model, images, K, clips, cfg.batch_size)
+    summary["finetune"] = {
+        "steps": len(losses),
+        "loss_first": losses[0] if losses else None,
+        "loss_last": losses[-1] if losses else None,
+        "photometric_error_before": before,
+        "photometric_error_after": after,
+    }
+    console.print(f"fine-tuning: {len(losses)} steps; photometric error (mean L1 of rendered targets) "
+                  f"{before:.4f} before, {after:.4f} after")
+
+
+def write_trajectory(cfg: DictConfig, model, frames, out: Path, summary: dict) -> torch.Tensor:
+    """The chained trajectory as TUM file and plot; flags it when the frames barely change."""
+    c2w = inference.trajectory(model, frames.images, cfg.batch_size, track)
+    write_tum(out / "trajectory.txt", frames.timestamps, c2w)
+    outputs.plot_cameras(out / "trajectory.png", c2w, f"{Path(cfg.input).name}: {len(c2w)} frames, model units")
+    summary["files"].update(trajectory=str(out / "trajectory.txt"), trajectory_plot=str(out / "trajectory.png"))
+    motion = inference.frame_difference(frames.images)
+    summary["frame_difference"] = motion
+    summary["pose_reliable"] = motion >= cfg.static_threshold
+    if not summary["pose_reliable"]:
+        summary["pose_warning"] = (
+            f"the frames barely change (median frame difference {motion:.4f} < static_threshold "
+            f"{cfg.static_threshold}): a still camera gives no parallax, the trajectory is unreliable"
+        )
+    return c2w
+
+
+def write_novel_views(cfg: DictConfig, model, image, K, depth, c2w, frame: int, out: Path, summary: dict):
+    """Video and contact sheet of the frame's MPI along ``cfg.path``; returns the MPI and the motion amplitude."""
+    mpi = inference.mpi_of(model, image)
+    focus = depth.median().item()
+    amplitude = float(cfg.path_scale) * focus
+    T_s2t = camera_path(cfg.path, int(cfg.path_frames), amplitude, focus, c2w, frame)
+    views = inference.render_views(model, mpi, K, T_s2t, cfg.batch_size, track)
+    (out / "novel_views").mkdir(exist_ok=True)
+    video, sheet = out / "novel_views" / f"{cfg.path}.mp4", out / "novel_views" / f"{cfg.path}_sheet.png"
+    outputs.write_video(video, views, cfg.video_fps)
+    outputs.write_contact_sheet(sheet, views)
+    summary["files"].update(novel_view_video=str(video), novel_view_sheet=str(sheet))
+    summary["novel_views"] = {"path": cfg.path, "frames": len(views), "amplitude": amplitude, "median_depth": focus}
+    return mpi, amplitude
+
+
+def print_summary(summary: dict, out: Path) -> None:
+    """The files written (folders with their file counts) and the warnings."""
+    table = Table(title=f"written to {out}", show_lines=False)
+    table.add_column("output")
+    table.add_column("path")
+    for key, value in summary["files"].items():
+        if isinstance(value, list):
+            folders = sorted({str(Path(v).parent.relative_to(out)) for v in value})
+            table.add_row(key, f"{', '.join(folders)}/ ({len(value)} files)")
+        else:
+            table.add_row(key, str(Path(value).relative_to(out)))
+    console.print(table)
+    if "pose_warning" in summary:
+        console.print(f"[bold yellow]pose unreliable:[/] {summary['pose_warning']}")

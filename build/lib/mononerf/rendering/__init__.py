@@ -1,0 +1,1 @@
+"""Multiplane image warping and volume rendering."""

@@ -1,0 +1,74 @@
+"""The fused CPU warp + composite (warp_composite.cpp), built on first use.
+
+``render_target``'s separable path as one C++ loop over blocks of target pixels: the warped planes,
+transmittances and weights are never stored, and the backward pass recomputes them block by block.
+PyTorch has no such operator (``grid_sample`` followed by compositing writes and reads the whole
+warped stack, and its backward scatters through a second stack), so it is written here, with its
+own backward, and checked against the PyTorch path in tests/geometry/test_fused_render.py.
+
+The extension is compiled with the C++ compiler and ninja on first use (about a minute; cached in
+torch's extension folder). ``available()`` is False (and the renderer uses the PyTorch path, with
+one warning) when it cannot be built or when ``MONONERF_FUSED_RENDER=0``.
+"""
+
+import logging
+import os
+from functools import cache
+from pathlib import Path
+
+import torch
+
+log = logging.getLogger(__name__)
+SOURCE = Path(__file__).with_name("warp_composite.cpp")
+
+
+@cache
+def available() -> bool:
+    """Whether the fused kernel is enabled and built (builds it on the first call)."""
+    if os.environ.get("MONONERF_FUSED_RENDER", "1") == "0":
+        return False
+    try:
+        from torch.utils.cpp_extension import load
+
+        load(
+            name="mononerf_render",
+            sources=[str(SOURCE)],
+            extra_cflags=["-O3", "-march=native", "-fopenmp"],
+            extra_ldflags=["-fopenmp"],
+            is_python_module=False,
+            verbose=False,
+        )
+    except Exception as error:  # no compiler or ninja: the PyTorch path renders the same
+        log.warning("fused CPU renderer unavailable (%s: %s); using the PyTorch renderer", type(error).__name__, error)
+        return False
+    return True
+
+
+def usable(rgba: torch.Tensor) -> bool:
+    """Whether the fused kernel can render these (B, D, 4, H, W) planes: CPU, float32/float64, H, W ≥ 2, built."""
+    return (
+        rgba.device.type == "cpu"
+        and rgba.dtype in (torch.float32, torch.float64)
+        and min(rgba.shape[-2:]) >= 2
+        and available()
+    )
+
+
+class WarpComposite(torch.autograd.Function):
+    """(rgb (B,3,HW), depth (B,HW), opacity (B,HW)) of the separable render; see warp_composite.cpp."""
+
+    @staticmethod
+    def forward(ctx, rgba, u, v, disparity, gaps, scale, numer, denom, constants):
+        inputs = [t.contiguous() for t in (rgba, u, v, disparity, gaps, scale, numer, denom)]
+        ctx.save_for_backward(*inputs)
+        ctx.constants = constants
+        return torch.ops.mononerf_render.forward(*inputs, *constants)
+
+    @staticmethod
+    def backward(ctx, g_rgb, g_depth, g_opacity):
+        grads = [g.contiguous() for g in (g_rgb, g_depth, g_opacity)]  # unused outputs come as zeros
+        g_rgba, g_u, g_v, g_gaps, g_scale, g_numer, g_denom = torch.ops.mononerf_render.backward(
+            *ctx.saved_tensors, *grads, *ctx.constants
+        )
+        return g_rgba, g_u, g_v, None, g_gaps, g_scale, g_numer, g_denom, None
+

@@ -1,0 +1,430 @@
+// Fused warp + composite of a multiplane image into a target view, on the CPU.
+//
+// The same computation as ``render_target``'s separable path in mpi.py (one batched grid_sample
+// with bilinear, border-padded, align_corners=False sampling, then front-to-back compositing in
+// log space), done for a vector of target pixels at a time, plane by plane, so neither the warped
+// planes nor the weights are ever stored. The backward pass recomputes the samples, runs the
+// compositing gradient back to front, and scatters the sample gradients into the planes one plane
+// per task (no two tasks write the same plane, so no atomics).
+//
+// Pixels are processed in SIMD vectors (GCC/Clang vector extensions, 64 bytes: 16 floats or 8
+// doubles); where the compiler targets AVX-512, each pair of horizontal neighbours of the bilinear
+// taps is one element of a 64-bit gather, elsewhere the taps are lane loops.
+//
+// Shapes (B batch, D planes, HW target = source pixels, all contiguous):
+//   rgba (B, D, 4, H, W); u, v (B, HW, 2): grid_sample coordinates u + d v of plane disparity d;
+//   disparity, numer (B, D); gaps (B, D): |numer[i+1] - numer[i]| (the last entry is unused, the
+//   farthest plane's delta is last_delta); scale, denom (B, HW).
+// Per sample: tau_i = sigma_i * gaps_i * scale_p (i < D-1), sigma_{D-1} * last_delta;
+//   T_i = exp(max(-sum_{j<i} tau_j, log_t_min)); w_i = T_i - T_{i+1};
+//   rgb = sum w_i c_i, opacity = 1 - T_D, depth = (sum w_i numer_i) / denom / max(opacity, eps).
+#include <ATen/ATen.h>
+#include <ATen/Parallel.h>
+#include <torch/library.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <tuple>
+#include <type_traits>
+#include <vector>
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
+namespace {
+
+// A vector of pixels: Simd<scalar_t>::L lanes of scalar_t (V) and of int32 pixel offsets (I).
+template <typename scalar_t>
+struct Simd {
+  static constexpr int L = 64 / sizeof(scalar_t);
+  typedef scalar_t V __attribute__((vector_size(64)));
+  typedef int32_t I __attribute__((vector_size(4 * L)));
+};
+
+template <typename V>
+inline V splat(typename std::remove_reference<decltype(V{}[0])>::type x) {
+  return V{} + x;
+}
+
+// exp(x) for log_t_min ≤ x ≤ 0: float by range reduction and the Cephes expf polynomial (within
+// 2 ulp of std::exp), so it vectorises; double through std::exp per lane.
+inline Simd<float>::V exp_nonpositive(Simd<float>::V x) {
+  typedef Simd<float>::V V;
+  typedef Simd<float>::I I;
+  const V t = x * 1.44269504088896341f + 0.5f;
+  I n = __builtin_convertvector(t, I);    // truncation toward 0 ...
+  n += __builtin_convertvector(n, V) > t;  // ... to floor (a true comparison is −1)
+  const V nf = __builtin_convertvector(n, V);
+  const V r = x - nf * 0.693359375f + nf * 2.12194440e-4f;
+  V p = r * 1.9875691500e-4f + 1.3981999507e-3f;
+  p = p * r + 8.3334519073e-3f;
+  p = p * r + 4.1665795894e-2f;
+  p = p * r + 1.6666665459e-1f;
+  p = p * r + 5.0000001201e-1f;
+  p = p * r * r + r + 1.0f;
+  const I bits = (n + 127) << 23;
+  V two_n;
+  std::memcpy(&two_n, &bits, sizeof two_n);
+  return p * two_n;
+}
+inline Simd<double>::V exp_nonpositive(Simd<double>::V x) {
+  for (int l = 0; l < Simd<double>::L; ++l) x[l] = std::exp(x[l]);
+  return x;
+}
+
+// (base[index], base[index + 1]) per lane: both horizontal neighbours of a tap. With AVX-512, one
+// 64-bit gather per 8 lanes fetches each pair (half the gathered elements of two 32-bit gathers);
+// elsewhere a lane loop.
+inline void gather_pair(const float* base, Simd<float>::I index, Simd<float>::V& first, Simd<float>::V& second) {
+#if defined(__AVX512F__)
+  __m512i i;
+  std::memcpy(&i, &index, sizeof i);
+  const __m512 lo = _mm512_castsi512_ps(_mm512_i32gather_epi64(_mm512_castsi512_si256(i), base, sizeof(float)));
+  const __m512 hi = _mm512_castsi512_ps(_mm512_i32gather_epi64(_mm512_extracti64x4_epi64(i, 1), base, sizeof(float)));
+  const __m512i even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+  const __m512 a = _mm512_permutex2var_ps(lo, even, hi), b = _mm512_permutex2var_ps(lo, _mm512_add_epi32(even, _mm512_set1_epi32(1)), hi);
+  std::memcpy(&first, &a, sizeof first);
+  std::memcpy(&second, &b, sizeof second);
+#else
+  for (int l = 0; l < Simd<float>::L; ++l) {
+    first[l] = base[index[l]];
+    second[l] = base[index[l] + 1];
+  }
+#endif
+}
+inline void gather_pair(const double* base, Simd<double>::I index, Simd<double>::V& first, Simd<double>::V& second) {
+  for (int l = 0; l < Simd<double>::L; ++l) {  // double: the float64 checks only
+    first[l] = base[index[l]];
+    second[l] = base[index[l] + 1];
+  }
+}
+
+// Bilinear taps of one plane for a vector of target pixels, as grid_sample computes them (bilinear,
+// border padding, align_corners=False). A tap on the last row / column is taken as weight 1 on it
+// from the one before (x0 = W − 2, wx = 1), so the four neighbours are always o, o + 1, o + W,
+// o + W + 1 inside the plane (H, W ≥ 2).
+template <typename scalar_t>
+struct Taps {
+  typedef typename Simd<scalar_t>::V V;
+  typedef typename Simd<scalar_t>::I I;
+  I o00, o10;  // offsets of the upper-left and lower-left neighbours
+  int32_t W;
+  V wx, wy;  // fractional parts
+  V mx, my;  // d(pixel coordinate)/d(grid coordinate); 0 where the border clips
+
+  // At grid coordinates (ux + d vx, uy + d vy) of an H x W plane.
+  Taps(V ux, V uy, V vx, V vy, scalar_t d, int64_t width, int64_t H) : W(int32_t(width)) {
+    const V zero{}, xmax = splat<V>(W - 1), ymax = splat<V>(H - 1);
+    V ix = ((ux + d * vx + 1) * scalar_t(W) - 1) / 2, iy = ((uy + d * vy + 1) * scalar_t(H) - 1) / 2;
+    mx = (ix > zero) & (ix < xmax) ? splat<V>(scalar_t(W) / 2) : zero;
+    my = (iy > zero) & (iy < ymax) ? splat<V>(scalar_t(H) / 2) : zero;
+    ix = ix < zero ? zero : (ix > xmax ? xmax : ix);
+    iy = iy < zero ? zero : (iy > ymax ? ymax : iy);
+    I x0 = __builtin_convertvector(ix, I), y0 = __builtin_convertvector(iy, I);  // ≥ 0: floor
+    x0 += x0 == W - 1;  // −1 on the last column (a true comparison is −1)
+    y0 += y0 == int32_t(H) - 1;
+    wx = ix - __builtin_convertvector(x0, V);
+    wy = iy - __builtin_convertvector(y0, V);
+    o00 = y0 * W + x0;
+    o10 = o00 + W;
+  }
+
+  inline void corners(const scalar_t* plane, V& a00, V& a01, V& a10, V& a11) const {
+    gather_pair(plane, o00, a00, a01);
+    gather_pair(plane, o10, a10, a11);
+  }
+
+  inline V value(const scalar_t* plane) const {
+    V a00, a01, a10, a11;
+    corners(plane, a00, a01, a10, a11);
+    const V top = a00 + wx * (a01 - a00), bottom = a10 + wx * (a11 - a10);
+    return top + wy * (bottom - top);
+  }
+
+  // Value and its derivatives with respect to the grid coordinates.
+  inline void sample(const scalar_t* plane, V& value, V& dx, V& dy) const {
+    V a00, a01, a10, a11;
+    corners(plane, a00, a01, a10, a11);
+    const V top = a00 + wx * (a01 - a00), bottom = a10 + wx * (a11 - a10);
+    value = top + wy * (bottom - top);
+    dx = mx * ((1 - wy) * (a01 - a00) + wy * (a11 - a10));
+    dy = my * (bottom - top);
+  }
+
+  // Adds the bilinear shares of the 4 channel gradients g[ch] into the planes (channel stride HW),
+  // for the first n lanes.
+  inline void scatter(scalar_t* planes, int64_t HW, const V* g, int n) const {
+    const V w01 = wx * (1 - wy), w00 = (1 - wy) - w01, w11 = wx * wy, w10 = wy - w11;
+    for (int l = 0; l < n; ++l) {
+      scalar_t* p = planes;
+      for (int ch = 0; ch < 4; ++ch, p += HW) {
+        p[o00[l]] += g[ch][l] * w00[l];
+        p[o00[l] + 1] += g[ch][l] * w01[l];
+        p[o10[l]] += g[ch][l] * w10[l];
+        p[o10[l] + 1] += g[ch][l] * w11[l];
+      }
+    }
+  }
+};
+
+// Lanes p0 … p0+L−1 of a per-pixel array x[p·stride + offset]; past the last pixel (HW) the last
+// pixel is repeated, so tail lanes compute finite values that are never stored.
+template <typename scalar_t>
+inline typename Simd<scalar_t>::V lanes(const scalar_t* x, int64_t p0, int64_t HW, int stride = 1, int offset = 0) {
+  typename Simd<scalar_t>::V out;
+  if (stride == 1 && p0 + Simd<scalar_t>::L <= HW) {
+    std::memcpy(&out, x + p0, sizeof out);
+    return out;
+  }
+  for (int l = 0; l < Simd<scalar_t>::L; ++l) out[l] = x[std::min<int64_t>(p0 + l, HW - 1) * stride + offset];
+  return out;
+}
+
+// Writes a full vector past the caches where it can (the sample gradients are read back only by the
+// scatter pass, after every block has written them: caching them would evict the planes).
+template <typename scalar_t>
+inline void store_streaming(scalar_t* x, typename Simd<scalar_t>::V value, int n) {
+#if defined(__AVX512F__)
+  if constexpr (std::is_same_v<scalar_t, float>) {
+    if (n == Simd<float>::L && reinterpret_cast<uintptr_t>(x) % 64 == 0) {
+      __m512 v;
+      std::memcpy(&v, &value, sizeof v);
+      _mm512_stream_ps(x, v);
+      return;
+    }
+  }
+#endif
+  for (int l = 0; l < n; ++l) x[l] = value[l];
+}
+
+template <typename scalar_t>
+inline void store(scalar_t* x, typename Simd<scalar_t>::V value, int n, int stride = 1, int offset = 0) {
+  if (stride == 1 && n == Simd<scalar_t>::L) {
+    std::memcpy(x, &value, sizeof value);
+    return;
+  }
+  for (int l = 0; l < n; ++l) x[l * stride + offset] = value[l];
+}
+
+struct Sizes {
+  int64_t B, D, H, W, HW, vectors;  // vectors: pixel vectors per image
+};
+
+template <typename scalar_t>
+struct Inputs {
+  const scalar_t *rgba, *u, *v, *disparity, *gaps, *scale, *numer, *denom;
+  scalar_t last_delta, log_t_min, eps;
+};
+
+Sizes check_inputs(const at::Tensor& rgba, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
+                   const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom) {
+  TORCH_CHECK(rgba.dim() == 5 && rgba.size(2) == 4, "rgba must be (B, D, 4, H, W), got ", rgba.sizes());
+  const int64_t B = rgba.size(0), D = rgba.size(1), H = rgba.size(3), W = rgba.size(4), HW = H * W;
+  TORCH_CHECK(H >= 2 && W >= 2 && HW < (int64_t(1) << 31), "warp_composite: planes must be 2 to 2^31 pixels, got ", H, "x", W);
+  for (const at::Tensor* t : {&rgba, &u, &v, &disparity, &gaps, &scale, &numer, &denom}) {
+    TORCH_CHECK(t->device().is_cpu() && t->is_contiguous() && t->scalar_type() == rgba.scalar_type(),
+                "warp_composite: every input must be a contiguous CPU tensor of rgba's dtype");
+  }
+  TORCH_CHECK(u.sizes() == at::IntArrayRef({B, HW, 2}) && v.sizes() == u.sizes(), "u, v must be (B, HW, 2)");
+  for (const at::Tensor* t : {&disparity, &gaps, &numer}) TORCH_CHECK(t->sizes() == at::IntArrayRef({B, D}), "per-plane inputs must be (B, D)");
+  for (const at::Tensor* t : {&scale, &denom}) TORCH_CHECK(t->sizes() == at::IntArrayRef({B, HW}), "per-pixel inputs must be (B, HW)");
+  const int64_t L = rgba.scalar_type() == at::kDouble ? Simd<double>::L : Simd<float>::L;
+  return {B, D, H, W, HW, (HW + L - 1) / L};
+}
+
+template <typename scalar_t>
+Inputs<scalar_t> pointers(const at::Tensor& rgba, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
+                          const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom,
+                          double last_delta, double log_t_min, double eps) {
+  return {rgba.data_ptr<scalar_t>(), u.data_ptr<scalar_t>(), v.data_ptr<scalar_t>(), disparity.data_ptr<scalar_t>(),
+          gaps.data_ptr<scalar_t>(), scale.data_ptr<scalar_t>(), numer.data_ptr<scalar_t>(), denom.data_ptr<scalar_t>(),
+          scalar_t(last_delta), scalar_t(log_t_min), scalar_t(eps)};
+}
+
+template <typename scalar_t>
+void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, scalar_t* depth, scalar_t* opacity) {
+  typedef typename Simd<scalar_t>::V V;
+  constexpr int L = Simd<scalar_t>::L;
+  at::parallel_for(0, s.B * s.vectors, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t task = begin; task < end; ++task) {
+      const int64_t b = task / s.vectors, p0 = (task % s.vectors) * L;
+      const int n = std::min<int64_t>(L, s.HW - p0);
+      const scalar_t *u = in.u + b * s.HW * 2, *v = in.v + b * s.HW * 2;
+      const V ux = lanes(u, p0, s.HW, 2, 0), uy = lanes(u, p0, s.HW, 2, 1), vx = lanes(v, p0, s.HW, 2, 0), vy = lanes(v, p0, s.HW, 2, 1);
+      const V scale = lanes(in.scale + b * s.HW, p0, s.HW), denom = lanes(in.denom + b * s.HW, p0, s.HW);
+      V log_t{}, t_prev = splat<V>(1), r{}, g{}, bl{}, weighted_numer{};
+      for (int64_t j = 0; j < s.D; ++j) {
+        const Taps<scalar_t> taps(ux, uy, vx, vy, in.disparity[b * s.D + j], s.W, s.H);
+        const scalar_t* plane = in.rgba + (b * s.D + j) * 4 * s.HW;
+        const V sigma = taps.value(plane + 3 * s.HW);
+        log_t -= j == s.D - 1 ? sigma * in.last_delta : sigma * in.gaps[b * s.D + j] * scale;
+        const V t_next = exp_nonpositive(log_t < in.log_t_min ? splat<V>(in.log_t_min) : log_t);
+        const V w = t_prev - t_next;
+        t_prev = t_next;
+        r += w * taps.value(plane);
+        g += w * taps.value(plane + s.HW);
+        bl += w * taps.value(plane + 2 * s.HW);
+        weighted_numer += w * in.numer[b * s.D + j];
+      }
+      const V op = 1 - t_prev, op_c = op < in.eps ? splat<V>(in.eps) : op;
+      store(rgb + b * 3 * s.HW + p0, r, n);
+      store(rgb + (b * 3 + 1) * s.HW + p0, g, n);
+      store(rgb + (b * 3 + 2) * s.HW + p0, bl, n);
+      store(opacity + b * s.HW + p0, op, n);
+      store(depth + b * s.HW + p0, weighted_numer / denom / op_c, n);
+    }
+  });
+}
+
+std::tuple<at::Tensor, at::Tensor, at::Tensor> forward(
+    const at::Tensor& rgba, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity, const at::Tensor& gaps,
+    const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, double last_delta, double log_t_min, double eps) {
+  const Sizes s = check_inputs(rgba, u, v, disparity, gaps, scale, numer, denom);
+  at::Tensor rgb = at::empty({s.B, 3, s.HW}, rgba.options());
+  at::Tensor depth = at::empty({s.B, s.HW}, rgba.options());
+  at::Tensor opacity = at::empty({s.B, s.HW}, rgba.options());
+  AT_DISPATCH_FLOATING_TYPES(rgba.scalar_type(), "warp_composite_forward", [&] {
+    forward_kernel<scalar_t>(s, pointers<scalar_t>(rgba, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps),
+                             rgb.data_ptr<scalar_t>(), depth.data_ptr<scalar_t>(), opacity.data_ptr<scalar_t>());
+  });
+  return {rgb, depth, opacity};
+}
+
+template <typename scalar_t>
+struct Grads {
+  const scalar_t *rgb, *depth, *opacity;                 // incoming: (B, 3, HW), (B, HW), (B, HW)
+  scalar_t *samples, *rgba, *u, *v, *scale, *denom, *plane_partials;  // outgoing; samples (B, D, 4, HW) scratch
+};
+
+// Gradients of sum(g_rgb * rgb) + sum(g_depth * depth) + sum(g_opacity * opacity). With
+// e_i = g_rgb · c_i + numer_i · dL/d(Σ w numer) and G = dL/dopacity: dL/dT_i = e_i − e_{i−1},
+// dL/dT_D = −e_{D−1} − G, and dL/dτ_j = −Σ_{i>j} dL/dT_i · dT_i/dlogT_i, accumulated far to near.
+template <typename scalar_t>
+void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<scalar_t>& gr) {
+  typedef typename Simd<scalar_t>::V V;
+  constexpr int L = Simd<scalar_t>::L;
+  const int64_t D = s.D, HW = s.HW;
+
+  // 1. Per vector of target pixels: the samples near to far, then the compositing gradient far to
+  // near, into gr.samples, the per-pixel gradients and per-task partial sums of the per-plane ones.
+  at::parallel_for(0, s.B * s.vectors, 1, [&](int64_t begin, int64_t end) {
+    // per plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and their grid derivatives
+    std::vector<V> T(D + 1), T_grad(D + 1), c(4 * D), cx(4 * D), cy(4 * D);
+    for (int64_t task = begin; task < end; ++task) {
+      const int64_t b = task / s.vectors, p0 = (task % s.vectors) * L;
+      const int n = std::min<int64_t>(L, HW - p0);
+      V valid{};
+      for (int l = 0; l < n; ++l) valid[l] = 1;
+      const scalar_t *u = in.u + b * HW * 2, *v = in.v + b * HW * 2;
+      const V ux = lanes(u, p0, HW, 2, 0), uy = lanes(u, p0, HW, 2, 1), vx = lanes(v, p0, HW, 2, 0), vy = lanes(v, p0, HW, 2, 1);
+      const V scale = lanes(in.scale + b * HW, p0, HW), denom = lanes(in.denom + b * HW, p0, HW);
+      V log_t{}, weighted_numer{};
+      T[0] = splat<V>(1);
+      for (int64_t j = 0; j < D; ++j) {
+        const Taps<scalar_t> taps(ux, uy, vx, vy, in.disparity[b * D + j], s.W, s.H);
+        const scalar_t* plane = in.rgba + (b * D + j) * 4 * HW;
+        for (int ch = 0; ch < 4; ++ch) taps.sample(plane + ch * HW, c[4 * j + ch], cx[4 * j + ch], cy[4 * j + ch]);
+        log_t -= j == D - 1 ? c[4 * j + 3] * in.last_delta : c[4 * j + 3] * in.gaps[b * D + j] * scale;
+        const auto clamped = log_t < in.log_t_min;
+        T[j + 1] = exp_nonpositive(clamped ? splat<V>(in.log_t_min) : log_t);
+        T_grad[j + 1] = clamped ? V{} : T[j + 1];
+        weighted_numer += (T[j] - T[j + 1]) * in.numer[b * D + j];
+      }
+      const V gr_r = lanes(gr.rgb + b * 3 * HW, p0, HW), gr_g = lanes(gr.rgb + (b * 3 + 1) * HW, p0, HW);
+      const V gr_b = lanes(gr.rgb + (b * 3 + 2) * HW, p0, HW), g_depth = lanes(gr.depth + b * HW, p0, HW);
+      const V op = 1 - T[D], op_c = op < in.eps ? splat<V>(in.eps) : op;
+      const V depth = weighted_numer / denom / op_c;
+      const V g_wn = g_depth / (denom * op_c);  // dL/d(Σ w numer)
+      const V g_op = lanes(gr.opacity + b * HW, p0, HW) + (op > in.eps ? -g_depth * depth / op_c : V{});
+      store(gr.denom + b * HW + p0, -g_depth * depth / denom, n);
+
+      scalar_t* partial = gr.plane_partials + task * 2 * D;  // dL/dgaps, then dL/dnumer
+      V suffix{}, e_next{}, g_scale{}, gux{}, guy{}, gvx{}, gvy{};
+      for (int64_t j = D - 1; j >= 0; --j) {
+        const bool last = j == D - 1;
+        const scalar_t numer = in.numer[b * D + j], d = in.disparity[b * D + j], gap = last ? 0 : in.gaps[b * D + j];
+        const V* cj = &c[4 * j];
+        const V e = gr_r * cj[0] + gr_g * cj[1] + gr_b * cj[2] + g_wn * numer;
+        suffix += T_grad[j + 1] * (last ? -e - g_op : e_next - e);  // += dL/dT_{j+1} · dT_{j+1}/dlogT
+        e_next = e;
+        const V g_tau = -suffix, w = T[j] - T[j + 1];
+        const V g_sample[4] = {w * gr_r, w * gr_g, w * gr_b, last ? g_tau * in.last_delta : g_tau * gap * scale};
+        scalar_t g_gap = 0, g_numer = 0;
+        const V g_gap_lanes = valid * g_tau * cj[3] * scale, g_numer_lanes = valid * w * g_wn;
+        for (int l = 0; l < L; ++l) {
+          g_gap += g_gap_lanes[l];
+          g_numer += g_numer_lanes[l];
+        }
+        partial[j] = last ? 0 : g_gap;
+        partial[D + j] = g_numer;
+        g_scale += g_tau * cj[3] * gap;
+        V gx{}, gy{};
+        for (int ch = 0; ch < 4; ++ch) {
+          gx += g_sample[ch] * cx[4 * j + ch];
+          gy += g_sample[ch] * cy[4 * j + ch];
+          store_streaming(gr.samples + ((b * D + j) * 4 + ch) * HW + p0, g_sample[ch], n);
+        }
+        gux += gx;
+        guy += gy;
+        gvx += d * gx;
+        gvy += d * gy;
+      }
+      store(gr.scale + b * HW + p0, g_scale, n);
+      store(gr.u + (b * HW + p0) * 2, gux, n, 2, 0);
+      store(gr.u + (b * HW + p0) * 2, guy, n, 2, 1);
+      store(gr.v + (b * HW + p0) * 2, gvx, n, 2, 0);
+      store(gr.v + (b * HW + p0) * 2, gvy, n, 2, 1);
+    }
+#if defined(__AVX512F__)
+    _mm_sfence();  // the streaming stores are visible to the scatter pass's threads
+#endif
+  });
+
+  // 2. One plane per task: scatter the sample gradients through the bilinear taps.
+  at::parallel_for(0, s.B * D, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t task = begin; task < end; ++task) {
+      const int64_t b = task / D;
+      const scalar_t* g_samples = gr.samples + task * 4 * HW;
+      scalar_t* plane = gr.rgba + task * 4 * HW;
+      std::fill_n(plane, 4 * HW, scalar_t(0));
+      const scalar_t *u = in.u + b * HW * 2, *v = in.v + b * HW * 2;
+      for (int64_t p0 = 0; p0 < HW; p0 += L) {
+        const int n = std::min<int64_t>(L, HW - p0);
+        const Taps<scalar_t> taps(lanes(u, p0, HW, 2, 0), lanes(u, p0, HW, 2, 1), lanes(v, p0, HW, 2, 0), lanes(v, p0, HW, 2, 1),
+                                  in.disparity[task], s.W, s.H);
+        const V g[4] = {lanes(g_samples, p0, HW), lanes(g_samples + HW, p0, HW), lanes(g_samples + 2 * HW, p0, HW),
+                        lanes(g_samples + 3 * HW, p0, HW)};
+        taps.scatter(plane, HW, g, n);
+      }
+    }
+  });
+}
+
+std::vector<at::Tensor> backward(
+    const at::Tensor& rgba, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity, const at::Tensor& gaps,
+    const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, const at::Tensor& g_rgb,
+    const at::Tensor& g_depth, const at::Tensor& g_opacity, double last_delta, double log_t_min, double eps) {
+  const Sizes s = check_inputs(rgba, u, v, disparity, gaps, scale, numer, denom);
+  TORCH_CHECK(g_rgb.is_contiguous() && g_depth.is_contiguous() && g_opacity.is_contiguous(), "gradients must be contiguous");
+  at::Tensor g_samples = at::empty({s.B, s.D, 4, s.HW}, rgba.options());
+  at::Tensor g_rgba = at::empty_like(rgba), g_u = at::empty_like(u), g_v = at::empty_like(v);
+  at::Tensor g_scale = at::empty_like(scale), g_denom = at::empty_like(denom);
+  at::Tensor partials = at::empty({s.B, s.vectors, 2, s.D}, rgba.options());
+  AT_DISPATCH_FLOATING_TYPES(rgba.scalar_type(), "warp_composite_backward", [&] {
+    const Grads<scalar_t> grads{g_rgb.data_ptr<scalar_t>(), g_depth.data_ptr<scalar_t>(), g_opacity.data_ptr<scalar_t>(),
+                                g_samples.data_ptr<scalar_t>(), g_rgba.data_ptr<scalar_t>(), g_u.data_ptr<scalar_t>(),
+                                g_v.data_ptr<scalar_t>(), g_scale.data_ptr<scalar_t>(), g_denom.data_ptr<scalar_t>(),
+                                partials.data_ptr<scalar_t>()};
+    backward_kernel<scalar_t>(s, pointers<scalar_t>(rgba, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps), grads);
+  });
+  const at::Tensor per_plane = partials.sum(1);  // (B, 2, D)
+  return {g_rgba, g_u, g_v, per_plane.select(1, 0).contiguous(), g_scale, per_plane.select(1, 1).contiguous(), g_denom};
+}
+
+}  // namespace
+
+TORCH_LIBRARY(mononerf_render, m) {
+  m.def("forward", &forward);
+  m.def("backward", &backward);
+}
