@@ -7,12 +7,16 @@ warped stack, and its backward scatters through a second stack), so it is writte
 own backward, and checked against the PyTorch path in tests/geometry/test_fused_render.py.
 
 The extension is compiled with the C++ compiler and ninja on first use (about a minute; cached in
-torch's extension folder). ``available()`` is False (and the renderer uses the PyTorch path, with
-one warning) when it cannot be built or when ``MONONERF_FUSED_RENDER=0``.
+torch's extension folder under a name that includes a hash of the CPU model and its instruction
+set, since it is built for the CPU it runs on: nodes of a cluster sharing one home directory each
+get their own build). ``available()`` is False (and the renderer uses the PyTorch path, with one
+warning) when it cannot be built or when ``MONONERF_FUSED_RENDER=0``.
 """
 
+import hashlib
 import logging
 import os
+import platform
 from functools import cache
 from pathlib import Path
 
@@ -20,6 +24,18 @@ import torch
 
 log = logging.getLogger(__name__)
 SOURCE = Path(__file__).with_name("warp_composite.cpp")
+
+
+def cpu_tag() -> str:
+    """8 hex digits identifying this CPU's model and instruction-set flags (the build uses -march=native)."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    keys = ("model name", "flags", "Features", "CPU part")
+    first = {key: next((line for line in lines if line.startswith(key)), "") for key in keys}
+    text = "|".join([platform.machine(), platform.processor(), *first.values()])
+    return hashlib.sha1(text.encode()).hexdigest()[:8]
 
 
 @cache
@@ -31,7 +47,7 @@ def available() -> bool:
         from torch.utils.cpp_extension import load
 
         load(
-            name="mononerf_render",
+            name=f"mononerf_render_{cpu_tag()}",
             sources=[str(SOURCE)],
             extra_cflags=["-O3", "-march=native", "-fopenmp"],
             extra_ldflags=["-fopenmp"],
