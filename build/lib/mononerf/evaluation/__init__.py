@@ -1,1 +1,0 @@
-"""Evaluation protocols (depth, pose, novel views), their file formats and the runner behind eval.py."""

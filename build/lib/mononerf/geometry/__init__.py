@@ -1,1 +1,0 @@
-"""Camera geometry: rigid poses, intrinsics, disparity planes and plane-induced homographies."""

@@ -1,1 +1,0 @@
-"""Lightning wrappers: the training module and callbacks."""

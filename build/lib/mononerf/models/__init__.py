@@ -1,1 +1,0 @@
-"""Networks of MonoNeRF: depth encoder, pose encoder, multiplane NeRF decoder and the autoencoder."""

@@ -1,1 +1,0 @@
-"""Multiplane image warping and volume rendering."""
