@@ -172,7 +172,7 @@ def warp_composite_fused(
     Returns:
         ``rgb`` (B,3,H,W), ``depth`` and ``opacity`` (B,1,H,W), equal to the PyTorch path up to rounding.
     """
-    B, D, _, height, width = rgba.shape
+    B, _, _, height, width = rgba.shape
     gaps = F.pad((numer[:, 1:] - numer[:, :-1]).abs(), (0, 1))  # the last entry is unused
     rgb, depth, opacity = WarpComposite.apply(
         rgba, u, v, disparity, gaps, ray_norm / denom, numer, denom, (LAST_DELTA, LOG_T_MIN, EPS)

@@ -130,26 +130,21 @@ struct Taps {
     o10 = o00 + W;
   }
 
-  inline void corners(const scalar_t* plane, V& a00, V& a01, V& a10, V& a11) const {
-    gather_pair(plane, o00, a00, a01);
-    gather_pair(plane, o10, a10, a11);
-  }
-
-  inline V value(const scalar_t* plane) const {
-    V a00, a01, a10, a11;
-    corners(plane, a00, a01, a10, a11);
-    const V top = a00 + wx * (a01 - a00), bottom = a10 + wx * (a11 - a10);
-    return top + wy * (bottom - top);
-  }
-
   // Value and its derivatives with respect to the grid coordinates.
   inline void sample(const scalar_t* plane, V& value, V& dx, V& dy) const {
     V a00, a01, a10, a11;
-    corners(plane, a00, a01, a10, a11);
+    gather_pair(plane, o00, a00, a01);
+    gather_pair(plane, o10, a10, a11);
     const V top = a00 + wx * (a01 - a00), bottom = a10 + wx * (a11 - a10);
     value = top + wy * (bottom - top);
     dx = mx * ((1 - wy) * (a01 - a00) + wy * (a11 - a10));
     dy = my * (bottom - top);
+  }
+
+  inline V value(const scalar_t* plane) const {  // the unused derivatives are compiled away
+    V v, dx, dy;
+    sample(plane, v, dx, dy);
+    return v;
   }
 
   // Adds the bilinear shares of the 4 channel gradients g[ch] into the planes (channel stride HW),
@@ -242,24 +237,49 @@ Inputs<scalar_t> pointers(const at::Tensor& rgba, const at::Tensor& u, const at:
           scalar_t(last_delta), scalar_t(log_t_min), scalar_t(eps)};
 }
 
+// The vector of target pixels p0 … p0+L−1 of image b: its lanes of the per-pixel inputs, the
+// bilinear taps of each plane and each plane's δ factor.
+template <typename scalar_t>
+struct Pixels {
+  typedef typename Simd<scalar_t>::V V;
+  const Sizes& s;
+  const Inputs<scalar_t>& in;
+  int64_t b, p0;
+  int n;  // lanes inside the image
+  V ux, uy, vx, vy, scale, denom;
+
+  Pixels(const Sizes& sizes, const Inputs<scalar_t>& inputs, int64_t image, int64_t first)
+      : s(sizes), in(inputs), b(image), p0(first), n(int(std::min<int64_t>(Simd<scalar_t>::L, sizes.HW - first))) {
+    const scalar_t *u = in.u + b * s.HW * 2, *v = in.v + b * s.HW * 2;
+    ux = lanes(u, p0, s.HW, 2, 0);
+    uy = lanes(u, p0, s.HW, 2, 1);
+    vx = lanes(v, p0, s.HW, 2, 0);
+    vy = lanes(v, p0, s.HW, 2, 1);
+    scale = lanes(in.scale + b * s.HW, p0, s.HW);
+    denom = lanes(in.denom + b * s.HW, p0, s.HW);
+  }
+
+  Taps<scalar_t> taps(int64_t j) const { return Taps<scalar_t>(ux, uy, vx, vy, in.disparity[b * s.D + j], s.W, s.H); }
+  const scalar_t* plane(int64_t j) const { return in.rgba + (b * s.D + j) * 4 * s.HW; }
+  // τ_j = σ_j · δ_j: the plane gap times the per-ray factor, last_delta for the farthest plane
+  V delta(int64_t j) const { return j == s.D - 1 ? splat<V>(in.last_delta) : in.gaps[b * s.D + j] * scale; }
+  V transmittance(V log_t) const { return exp_nonpositive(log_t < in.log_t_min ? splat<V>(in.log_t_min) : log_t); }
+};
+
 template <typename scalar_t>
 void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, scalar_t* depth, scalar_t* opacity) {
   typedef typename Simd<scalar_t>::V V;
   constexpr int L = Simd<scalar_t>::L;
   at::parallel_for(0, s.B * s.vectors, 1, [&](int64_t begin, int64_t end) {
     for (int64_t task = begin; task < end; ++task) {
-      const int64_t b = task / s.vectors, p0 = (task % s.vectors) * L;
-      const int n = std::min<int64_t>(L, s.HW - p0);
-      const scalar_t *u = in.u + b * s.HW * 2, *v = in.v + b * s.HW * 2;
-      const V ux = lanes(u, p0, s.HW, 2, 0), uy = lanes(u, p0, s.HW, 2, 1), vx = lanes(v, p0, s.HW, 2, 0), vy = lanes(v, p0, s.HW, 2, 1);
-      const V scale = lanes(in.scale + b * s.HW, p0, s.HW), denom = lanes(in.denom + b * s.HW, p0, s.HW);
+      const Pixels<scalar_t> px(s, in, task / s.vectors, (task % s.vectors) * L);
+      const int64_t b = px.b, p0 = px.p0;
       V log_t{}, t_prev = splat<V>(1), r{}, g{}, bl{}, weighted_numer{};
       for (int64_t j = 0; j < s.D; ++j) {
-        const Taps<scalar_t> taps(ux, uy, vx, vy, in.disparity[b * s.D + j], s.W, s.H);
-        const scalar_t* plane = in.rgba + (b * s.D + j) * 4 * s.HW;
-        const V sigma = taps.value(plane + 3 * s.HW);
-        log_t -= j == s.D - 1 ? sigma * in.last_delta : sigma * in.gaps[b * s.D + j] * scale;
-        const V t_next = exp_nonpositive(log_t < in.log_t_min ? splat<V>(in.log_t_min) : log_t);
+        const Taps<scalar_t> taps = px.taps(j);
+        const scalar_t* plane = px.plane(j);
+        log_t -= taps.value(plane + 3 * s.HW) * px.delta(j);
+        const V t_next = px.transmittance(log_t);
         const V w = t_prev - t_next;
         t_prev = t_next;
         r += w * taps.value(plane);
@@ -268,11 +288,11 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
         weighted_numer += w * in.numer[b * s.D + j];
       }
       const V op = 1 - t_prev, op_c = op < in.eps ? splat<V>(in.eps) : op;
-      store(rgb + b * 3 * s.HW + p0, r, n);
-      store(rgb + (b * 3 + 1) * s.HW + p0, g, n);
-      store(rgb + (b * 3 + 2) * s.HW + p0, bl, n);
-      store(opacity + b * s.HW + p0, op, n);
-      store(depth + b * s.HW + p0, weighted_numer / denom / op_c, n);
+      store(rgb + b * 3 * s.HW + p0, r, px.n);
+      store(rgb + (b * 3 + 1) * s.HW + p0, g, px.n);
+      store(rgb + (b * 3 + 2) * s.HW + p0, bl, px.n);
+      store(opacity + b * s.HW + p0, op, px.n);
+      store(depth + b * s.HW + p0, weighted_numer / px.denom / op_c, px.n);
     }
   });
 }
@@ -312,23 +332,21 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
     // per plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and their grid derivatives
     std::vector<V> T(D + 1), T_grad(D + 1), c(4 * D), cx(4 * D), cy(4 * D);
     for (int64_t task = begin; task < end; ++task) {
-      const int64_t b = task / s.vectors, p0 = (task % s.vectors) * L;
-      const int n = std::min<int64_t>(L, HW - p0);
+      const Pixels<scalar_t> px(s, in, task / s.vectors, (task % s.vectors) * L);
+      const int64_t b = px.b, p0 = px.p0;
+      const int n = px.n;
+      const V scale = px.scale, denom = px.denom;
       V valid{};
       for (int l = 0; l < n; ++l) valid[l] = 1;
-      const scalar_t *u = in.u + b * HW * 2, *v = in.v + b * HW * 2;
-      const V ux = lanes(u, p0, HW, 2, 0), uy = lanes(u, p0, HW, 2, 1), vx = lanes(v, p0, HW, 2, 0), vy = lanes(v, p0, HW, 2, 1);
-      const V scale = lanes(in.scale + b * HW, p0, HW), denom = lanes(in.denom + b * HW, p0, HW);
       V log_t{}, weighted_numer{};
       T[0] = splat<V>(1);
       for (int64_t j = 0; j < D; ++j) {
-        const Taps<scalar_t> taps(ux, uy, vx, vy, in.disparity[b * D + j], s.W, s.H);
-        const scalar_t* plane = in.rgba + (b * D + j) * 4 * HW;
+        const Taps<scalar_t> taps = px.taps(j);
+        const scalar_t* plane = px.plane(j);
         for (int ch = 0; ch < 4; ++ch) taps.sample(plane + ch * HW, c[4 * j + ch], cx[4 * j + ch], cy[4 * j + ch]);
-        log_t -= j == D - 1 ? c[4 * j + 3] * in.last_delta : c[4 * j + 3] * in.gaps[b * D + j] * scale;
-        const auto clamped = log_t < in.log_t_min;
-        T[j + 1] = exp_nonpositive(clamped ? splat<V>(in.log_t_min) : log_t);
-        T_grad[j + 1] = clamped ? V{} : T[j + 1];
+        log_t -= c[4 * j + 3] * px.delta(j);
+        T[j + 1] = px.transmittance(log_t);
+        T_grad[j + 1] = log_t < in.log_t_min ? V{} : T[j + 1];
         weighted_numer += (T[j] - T[j + 1]) * in.numer[b * D + j];
       }
       const V gr_r = lanes(gr.rgb + b * 3 * HW, p0, HW), gr_g = lanes(gr.rgb + (b * 3 + 1) * HW, p0, HW);
@@ -349,7 +367,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
         suffix += T_grad[j + 1] * (last ? -e - g_op : e_next - e);  // += dL/dT_{j+1} · dT_{j+1}/dlogT
         e_next = e;
         const V g_tau = -suffix, w = T[j] - T[j + 1];
-        const V g_sample[4] = {w * gr_r, w * gr_g, w * gr_b, last ? g_tau * in.last_delta : g_tau * gap * scale};
+        const V g_sample[4] = {w * gr_r, w * gr_g, w * gr_b, g_tau * px.delta(j)};
         scalar_t g_gap = 0, g_numer = 0;
         const V g_gap_lanes = valid * g_tau * cj[3] * scale, g_numer_lanes = valid * w * g_wn;
         for (int l = 0; l < L; ++l) {
@@ -384,18 +402,15 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
   // 2. One plane per task: scatter the sample gradients through the bilinear taps.
   at::parallel_for(0, s.B * D, 1, [&](int64_t begin, int64_t end) {
     for (int64_t task = begin; task < end; ++task) {
-      const int64_t b = task / D;
+      const int64_t b = task / D, j = task % D;
       const scalar_t* g_samples = gr.samples + task * 4 * HW;
       scalar_t* plane = gr.rgba + task * 4 * HW;
       std::fill_n(plane, 4 * HW, scalar_t(0));
-      const scalar_t *u = in.u + b * HW * 2, *v = in.v + b * HW * 2;
       for (int64_t p0 = 0; p0 < HW; p0 += L) {
-        const int n = std::min<int64_t>(L, HW - p0);
-        const Taps<scalar_t> taps(lanes(u, p0, HW, 2, 0), lanes(u, p0, HW, 2, 1), lanes(v, p0, HW, 2, 0), lanes(v, p0, HW, 2, 1),
-                                  in.disparity[task], s.W, s.H);
+        const Pixels<scalar_t> px(s, in, b, p0);
         const V g[4] = {lanes(g_samples, p0, HW), lanes(g_samples + HW, p0, HW), lanes(g_samples + 2 * HW, p0, HW),
                         lanes(g_samples + 3 * HW, p0, HW)};
-        taps.scatter(plane, HW, g, n);
+        px.taps(j).scatter(plane, HW, g, px.n);
       }
     }
   });

@@ -10,6 +10,7 @@ import sys
 
 import pytest
 import torch
+from kornia.geometry.conversions import axis_angle_to_rotation_matrix
 
 from mononerf.rendering import fused
 from mononerf.rendering.mpi import MPI, render_target
@@ -18,15 +19,6 @@ if not fused.available():
     if os.environ.get("CI") == "true":
         raise RuntimeError("the fused CPU renderer did not build (see the warning above)")
     pytest.skip("the fused CPU renderer could not be built here (no C++ compiler or ninja)", allow_module_level=True)
-
-
-def _rotation(axis_angle: torch.Tensor) -> torch.Tensor:
-    a = axis_angle
-    zero = torch.zeros((), dtype=a.dtype)
-    hat = torch.stack([
-        torch.stack([zero, -a[2], a[1]]), torch.stack([a[2], zero, -a[0]]), torch.stack([-a[1], a[0], zero])
-    ])
-    return torch.linalg.matrix_exp(hat)
 
 
 def _scene(dtype, B=2, D=5, H=13, W=17):
@@ -46,7 +38,7 @@ def _poses(twist: torch.Tensor) -> torch.Tensor:
     poses = []
     for axis_angle, translation in base:
         T = torch.eye(4, dtype=twist.dtype)
-        T[:3, :3] = _rotation(torch.tensor(axis_angle, dtype=twist.dtype) + twist[:3])
+        T[:3, :3] = axis_angle_to_rotation_matrix((torch.tensor(axis_angle, dtype=twist.dtype) + twist[:3])[None])[0]
         T[:3, 3] = torch.tensor(translation, dtype=twist.dtype) + twist[3:]
         poses.append(T)
     return torch.stack(poses)
