@@ -8,8 +8,10 @@
 // per task (no two tasks write the same plane, so no atomics).
 //
 // Pixels are processed in SIMD vectors (GCC/Clang vector extensions, 64 bytes: 16 floats or 8
-// doubles); where the compiler targets AVX-512, each pair of horizontal neighbours of the bilinear
-// taps is one element of a 64-bit gather, elsewhere the taps are lane loops.
+// doubles). Where the compiler targets AVX-512, the bilinear taps of a float vector usually lie in
+// one 32-pixel window of two or three rows (neighbouring target pixels sample neighbouring source
+// pixels): they are read with two loads per row and picked with permutes; otherwise each pair of
+// horizontal neighbours is one element of a 64-bit gather. Without AVX-512 the taps are lane loops.
 //
 // Shapes (B batch, D planes, HW target = source pixels, all contiguous):
 //   rgba (B, D, 4, H, W); u, v (B, HW, 2): grid_sample coordinates u + d v of plane disparity d;
@@ -112,6 +114,12 @@ struct Taps {
   int32_t W;
   V wx, wy;  // fractional parts
   V mx, my;  // d(pixel coordinate)/d(grid coordinate); 0 where the border clips
+  I x0, y0;  // upper-left neighbour
+  // The window (float with AVX-512, place_window): every tap of the vector lies in columns
+  // x_w … x_w+31 of rows y_w … y_w+2, so two loads per row and a permute replace each gather.
+  bool windowed = false, three_rows = false;
+  I column, lower;  // x0 − x_w; y0 − y_w (0 or 1)
+  int32_t window;   // offset of (x_w, y_w)
 
   // At grid coordinates (ux + d vx, uy + d vy) of an H x W plane.
   Taps(V ux, V uy, V vx, V vy, scalar_t d, int64_t width, int64_t H) : W(int32_t(width)) {
@@ -121,7 +129,8 @@ struct Taps {
     my = (iy > zero) & (iy < ymax) ? splat<V>(scalar_t(H) / 2) : zero;
     ix = ix < zero ? zero : (ix > xmax ? xmax : ix);
     iy = iy < zero ? zero : (iy > ymax ? ymax : iy);
-    I x0 = __builtin_convertvector(ix, I), y0 = __builtin_convertvector(iy, I);  // ≥ 0: floor
+    x0 = __builtin_convertvector(ix, I);  // ≥ 0: floor
+    y0 = __builtin_convertvector(iy, I);
     x0 += x0 == W - 1;  // −1 on the last column (a true comparison is −1)
     y0 += y0 == int32_t(H) - 1;
     wx = ix - __builtin_convertvector(x0, V);
@@ -130,11 +139,80 @@ struct Taps {
     o10 = o00 + W;
   }
 
+  // Neighbouring target pixels sample neighbouring source pixels (x0 and y0 are monotone along a
+  // target row, a homography being projective), so the window is placed from the first and last
+  // lanes and then checked on all of them; where it does not hold, the taps are gathered.
+  inline void place_window() {
+#if defined(__AVX512F__)
+    if constexpr (std::is_same_v<scalar_t, float>) {
+      constexpr int L = Simd<float>::L;
+      if (W < 32) return;
+      const int32_t xw = std::min({x0[0], x0[L - 1], W - 32}), yw = std::min(y0[0], y0[L - 1]);
+      column = x0 - xw;
+      lower = y0 - yw;
+      __m512i c, r;
+      std::memcpy(&c, &column, sizeof c);
+      std::memcpy(&r, &lower, sizeof r);
+      const __mmask16 inside =
+          _mm512_cmple_epu32_mask(c, _mm512_set1_epi32(30)) & _mm512_cmple_epu32_mask(r, _mm512_set1_epi32(1));
+      windowed = inside == 0xFFFF;
+      three_rows = _mm512_test_epi32_mask(r, r) != 0;
+      window = yw * W + xw;
+    }
+#endif
+  }
+
+  // The four neighbours of each lane's tap in one channel plane. The tasks walk every channel
+  // plane of every plane at once (hundreds of streams, too many for the hardware prefetcher), so
+  // the three rows a vector can touch are prefetched 96 pixels (6 vectors) ahead; a prefetch
+  // never faults, also past the end of the plane.
+  inline void neighbours(const scalar_t* plane, V& a00, V& a01, V& a10, V& a11) const {
+#if defined(__AVX512F__)
+    const char* ahead = reinterpret_cast<const char*>(plane) + sizeof(scalar_t) * (int64_t(o00[0]) + 96);
+    _mm_prefetch(ahead, _MM_HINT_T0);
+    _mm_prefetch(ahead + sizeof(scalar_t) * W, _MM_HINT_T0);
+    _mm_prefetch(ahead + 2 * sizeof(scalar_t) * W, _MM_HINT_T0);
+    if constexpr (std::is_same_v<scalar_t, float>) {
+      if (windowed) {
+        window_neighbours(plane, a00, a01, a10, a11);
+        return;
+      }
+    }
+#endif
+    gather_pair(plane, o00, a00, a01);
+    gather_pair(plane, o10, a10, a11);
+  }
+
+#if defined(__AVX512F__)
+  inline void window_neighbours(const float* plane, V& a00, V& a01, V& a10, V& a11) const {
+    __m512i left, lane_rows;
+    std::memcpy(&left, &column, sizeof left);
+    std::memcpy(&lane_rows, &lower, sizeof lane_rows);
+    const __m512i right = _mm512_add_epi32(left, _mm512_set1_epi32(1));
+    const float* row = plane + window;
+    const __m512 r0a = _mm512_loadu_ps(row), r0b = _mm512_loadu_ps(row + 16);
+    const __m512 r1a = _mm512_loadu_ps(row + W), r1b = _mm512_loadu_ps(row + W + 16);
+    __m512 t0 = _mm512_permutex2var_ps(r0a, left, r0b), t1 = _mm512_permutex2var_ps(r0a, right, r0b);
+    __m512 b0 = _mm512_permutex2var_ps(r1a, left, r1b), b1 = _mm512_permutex2var_ps(r1a, right, r1b);
+    if (three_rows) {  // lanes one row down take rows 1 and 2 of the window
+      const __mmask16 down = _mm512_test_epi32_mask(lane_rows, lane_rows);
+      const __m512 r2a = _mm512_loadu_ps(row + 2 * W), r2b = _mm512_loadu_ps(row + 2 * W + 16);
+      t0 = _mm512_mask_mov_ps(t0, down, b0);
+      t1 = _mm512_mask_mov_ps(t1, down, b1);
+      b0 = _mm512_mask_blend_ps(down, b0, _mm512_permutex2var_ps(r2a, left, r2b));
+      b1 = _mm512_mask_blend_ps(down, b1, _mm512_permutex2var_ps(r2a, right, r2b));
+    }
+    std::memcpy(&a00, &t0, sizeof a00);
+    std::memcpy(&a01, &t1, sizeof a01);
+    std::memcpy(&a10, &b0, sizeof a10);
+    std::memcpy(&a11, &b1, sizeof a11);
+  }
+#endif
+
   // Value and its derivatives with respect to the grid coordinates.
   inline void sample(const scalar_t* plane, V& value, V& dx, V& dy) const {
     V a00, a01, a10, a11;
-    gather_pair(plane, o00, a00, a01);
-    gather_pair(plane, o10, a10, a11);
+    neighbours(plane, a00, a01, a10, a11);
     const V top = a00 + wx * (a01 - a00), bottom = a10 + wx * (a11 - a10);
     value = top + wy * (bottom - top);
     dx = mx * ((1 - wy) * (a01 - a00) + wy * (a11 - a10));
@@ -147,19 +225,38 @@ struct Taps {
     return v;
   }
 
-  // Adds the bilinear shares of the 4 channel gradients g[ch] into the planes (channel stride HW),
-  // for the first n lanes.
-  inline void scatter(scalar_t* planes, int64_t HW, const V* g, int n) const {
+  // Adds the bilinear shares of the 4 channel gradients g[ch] of the first n lanes into acc, a
+  // plane's gradient with the channels interleaved (pixel p's 4 channels at acc[4p]): one vector
+  // update per neighbour instead of four scalar ones.
+  inline void scatter(scalar_t* acc, const V* g, int n) const {
+    typedef scalar_t Q __attribute__((vector_size(4 * sizeof(scalar_t))));
     const V w01 = wx * (1 - wy), w00 = (1 - wy) - w01, w11 = wx * wy, w10 = wy - w11;
+    const auto add = [](scalar_t* pixel, Q value) {
+      Q sum;
+      std::memcpy(&sum, pixel, sizeof sum);
+      sum += value;
+      std::memcpy(pixel, &sum, sizeof sum);
+    };
     for (int l = 0; l < n; ++l) {
-      scalar_t* p = planes;
-      for (int ch = 0; ch < 4; ++ch, p += HW) {
-        p[o00[l]] += g[ch][l] * w00[l];
-        p[o00[l] + 1] += g[ch][l] * w01[l];
-        p[o10[l]] += g[ch][l] * w10[l];
-        p[o10[l] + 1] += g[ch][l] * w11[l];
-      }
+      const Q gl = {g[0][l], g[1][l], g[2][l], g[3][l]};
+      scalar_t *top = acc + 4 * int64_t(o00[l]), *bottom = acc + 4 * int64_t(o10[l]);
+      add(top, gl * w00[l]);
+      add(top + 4, gl * w01[l]);
+      add(bottom, gl * w10[l]);
+      add(bottom + 4, gl * w11[l]);
     }
+  }
+};
+
+// Shuffle indices picking component `offset` (0 or 1) of L interleaved pairs from two vectors.
+template <typename scalar_t>
+struct Deinterleave {
+  typedef typename std::conditional<sizeof(scalar_t) == 4, int32_t, int64_t>::type index_t;
+  typedef index_t M __attribute__((vector_size(64)));
+  static M index(int offset) {
+    M m;
+    for (int l = 0; l < Simd<scalar_t>::L; ++l) m[l] = 2 * l + offset;
+    return m;
   }
 };
 
@@ -168,9 +265,17 @@ struct Taps {
 template <typename scalar_t>
 inline typename Simd<scalar_t>::V lanes(const scalar_t* x, int64_t p0, int64_t HW, int stride = 1, int offset = 0) {
   typename Simd<scalar_t>::V out;
-  if (stride == 1 && p0 + Simd<scalar_t>::L <= HW) {
+  typedef typename Simd<scalar_t>::V V;
+  constexpr int L = Simd<scalar_t>::L;
+  if (stride == 1 && p0 + L <= HW) {
     std::memcpy(&out, x + p0, sizeof out);
     return out;
+  }
+  if (stride == 2 && p0 + L <= HW) {  // one of two interleaved components: two loads and a shuffle
+    V lo, hi;
+    std::memcpy(&lo, x + 2 * p0, sizeof lo);
+    std::memcpy(&hi, x + 2 * p0 + L, sizeof hi);
+    return __builtin_shuffle(lo, hi, Deinterleave<scalar_t>::index(offset));
   }
   for (int l = 0; l < Simd<scalar_t>::L; ++l) out[l] = x[std::min<int64_t>(p0 + l, HW - 1) * stride + offset];
   return out;
@@ -260,6 +365,11 @@ struct Pixels {
   }
 
   Taps<scalar_t> taps(int64_t j) const { return Taps<scalar_t>(ux, uy, vx, vy, in.disparity[b * s.D + j], s.W, s.H); }
+  Taps<scalar_t> sampling_taps(int64_t j) const {  // with the window (the scatter does not use it)
+    Taps<scalar_t> t = taps(j);
+    t.place_window();
+    return t;
+  }
   const scalar_t* plane(int64_t j) const { return in.rgba + (b * s.D + j) * 4 * s.HW; }
   // τ_j = σ_j · δ_j: the plane gap times the per-ray factor, last_delta for the farthest plane
   V delta(int64_t j) const { return j == s.D - 1 ? splat<V>(in.last_delta) : in.gaps[b * s.D + j] * scale; }
@@ -276,7 +386,7 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
       const int64_t b = px.b, p0 = px.p0;
       V log_t{}, t_prev = splat<V>(1), r{}, g{}, bl{}, weighted_numer{};
       for (int64_t j = 0; j < s.D; ++j) {
-        const Taps<scalar_t> taps = px.taps(j);
+        const Taps<scalar_t> taps = px.sampling_taps(j);
         const scalar_t* plane = px.plane(j);
         log_t -= taps.value(plane + 3 * s.HW) * px.delta(j);
         const V t_next = px.transmittance(log_t);
@@ -341,7 +451,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
       V log_t{}, weighted_numer{};
       T[0] = splat<V>(1);
       for (int64_t j = 0; j < D; ++j) {
-        const Taps<scalar_t> taps = px.taps(j);
+        const Taps<scalar_t> taps = px.sampling_taps(j);
         const scalar_t* plane = px.plane(j);
         for (int ch = 0; ch < 4; ++ch) taps.sample(plane + ch * HW, c[4 * j + ch], cx[4 * j + ch], cy[4 * j + ch]);
         log_t -= c[4 * j + 3] * px.delta(j);
@@ -401,16 +511,20 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
 
   // 2. One plane per task: scatter the sample gradients through the bilinear taps.
   at::parallel_for(0, s.B * D, 1, [&](int64_t begin, int64_t end) {
+    std::vector<scalar_t> acc(4 * HW);  // the plane's gradient, channels interleaved
     for (int64_t task = begin; task < end; ++task) {
       const int64_t b = task / D, j = task % D;
       const scalar_t* g_samples = gr.samples + task * 4 * HW;
-      scalar_t* plane = gr.rgba + task * 4 * HW;
-      std::fill_n(plane, 4 * HW, scalar_t(0));
+      std::fill(acc.begin(), acc.end(), scalar_t(0));
       for (int64_t p0 = 0; p0 < HW; p0 += L) {
         const Pixels<scalar_t> px(s, in, b, p0);
         const V g[4] = {lanes(g_samples, p0, HW), lanes(g_samples + HW, p0, HW), lanes(g_samples + 2 * HW, p0, HW),
                         lanes(g_samples + 3 * HW, p0, HW)};
-        px.taps(j).scatter(plane, HW, g, px.n);
+        px.taps(j).scatter(acc.data(), g, px.n);
+      }
+      scalar_t* plane = gr.rgba + task * 4 * HW;
+      for (int64_t p = 0; p < HW; ++p) {
+        for (int ch = 0; ch < 4; ++ch) plane[ch * HW + p] = acc[4 * p + ch];
       }
     }
   });
