@@ -60,12 +60,12 @@ def available() -> bool:
     return True
 
 
-def usable(rgba: torch.Tensor) -> bool:
-    """Whether the fused kernel can render these (B, D, 4, H, W) planes: CPU, float32/float64, H, W ≥ 2, built."""
+def usable(planes: torch.Tensor) -> bool:
+    """Whether the fused kernel can render these (B, D, C, H, W) planes: CPU, float32/float64, H, W ≥ 2, built."""
     return (
-        rgba.device.type == "cpu"
-        and rgba.dtype in (torch.float32, torch.float64)
-        and min(rgba.shape[-2:]) >= 2
+        planes.device.type == "cpu"
+        and planes.dtype in (torch.float32, torch.float64)
+        and min(planes.shape[-2:]) >= 2
         and available()
     )
 
@@ -74,8 +74,8 @@ class WarpComposite(torch.autograd.Function):
     """(rgb (B,3,HW), depth (B,HW), opacity (B,HW)) of the separable render; see warp_composite.cpp."""
 
     @staticmethod
-    def forward(ctx, rgba, u, v, disparity, gaps, scale, numer, denom, constants):
-        inputs = [t.contiguous() for t in (rgba, u, v, disparity, gaps, scale, numer, denom)]
+    def forward(ctx, rgb, sigma, u, v, disparity, gaps, scale, numer, denom, constants):
+        inputs = [t.contiguous() for t in (rgb, sigma, u, v, disparity, gaps, scale, numer, denom)]
         ctx.save_for_backward(*inputs)
         ctx.constants = constants
         return torch.ops.mononerf_render.forward(*inputs, *constants)
@@ -83,8 +83,8 @@ class WarpComposite(torch.autograd.Function):
     @staticmethod
     def backward(ctx, g_rgb, g_depth, g_opacity):
         grads = [g.contiguous() for g in (g_rgb, g_depth, g_opacity)]  # unused outputs come as zeros
-        g_rgba, g_u, g_v, g_gaps, g_scale, g_numer, g_denom = torch.ops.mononerf_render.backward(
+        g_rgb, g_sigma, g_u, g_v, g_gaps, g_scale, g_numer, g_denom = torch.ops.mononerf_render.backward(
             *ctx.saved_tensors, *grads, *ctx.constants
         )
-        return g_rgba, g_u, g_v, None, g_gaps, g_scale, g_numer, g_denom, None
+        return g_rgb, g_sigma, g_u, g_v, None, g_gaps, g_scale, g_numer, g_denom, None
 

@@ -162,20 +162,21 @@ def composite_separable(
 
 
 def warp_composite_fused(
-    rgba: torch.Tensor, u: torch.Tensor, v: torch.Tensor, disparity: torch.Tensor, numer: torch.Tensor,
-    denom: torch.Tensor, ray_norm: torch.Tensor,
+    rgb: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, v: torch.Tensor, disparity: torch.Tensor,
+    numer: torch.Tensor, denom: torch.Tensor, ray_norm: torch.Tensor,
 ) -> dict:
     """Warp (grid ``u + d·v``) and ``composite_separable`` in one pass of the fused CPU kernel.
 
     Args:
-        rgba: (B, D, 4, H, W); u, v: (B, HW, 2); disparity, numer: (B, D); denom, ray_norm: (B, HW).
+        rgb: (B, D, 3, H, W); sigma: (B, D, 1, H, W); u, v: (B, HW, 2); disparity, numer: (B, D);
+        denom, ray_norm: (B, HW).
     Returns:
         ``rgb`` (B,3,H,W), ``depth`` and ``opacity`` (B,1,H,W), equal to the PyTorch path up to rounding.
     """
-    B, _, _, height, width = rgba.shape
+    B, _, _, height, width = rgb.shape
     gaps = F.pad((numer[:, 1:] - numer[:, :-1]).abs(), (0, 1))  # the last entry is unused
     rgb, depth, opacity = WarpComposite.apply(
-        rgba, u, v, disparity, gaps, ray_norm / denom, numer, denom, (LAST_DELTA, LOG_T_MIN, EPS)
+        rgb, sigma, u, v, disparity, gaps, ray_norm / denom, numer, denom, (LAST_DELTA, LOG_T_MIN, EPS)
     )
     return {
         "rgb": rgb.view(B, 3, height, width),
@@ -242,8 +243,8 @@ def render_target(
     u, v = ((to_grid @ M @ rays).transpose(1, 2) for M in (P, Q))  # (B, HW, 2)
 
     separable = bool((numer.amin(1) > EPS * denom.amax(1)).all() and (denom > 0).all())  # every z ≥ EPS
-    if separable and fused and not mpi.disparity.requires_grad and usable_fused(mpi.rgba):
-        out = warp_composite_fused(mpi.rgba, u, v, mpi.disparity, numer, denom, ray_norm)
+    if separable and fused and not mpi.disparity.requires_grad and usable_fused(mpi.rgb):
+        out = warp_composite_fused(mpi.rgb, mpi.sigma, u, v, mpi.disparity, numer, denom, ray_norm)
     else:
         grid = torch.addcmul(u[:, None], mpi.disparity[:, :, None, None], v[:, None])  # (B, D, HW, 2)
         warped = F.grid_sample(

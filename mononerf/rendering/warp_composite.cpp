@@ -14,7 +14,7 @@
 // horizontal neighbours is one element of a 64-bit gather. Without AVX-512 the taps are lane loops.
 //
 // Shapes (B batch, D planes, HW target = source pixels, all contiguous):
-//   rgba (B, D, 4, H, W); u, v (B, HW, 2): grid_sample coordinates u + d v of plane disparity d;
+//   planes rgb (B, D, 3, H, W) and sigma (B, D, 1, H, W); u, v (B, HW, 2): grid_sample coordinates u + d v of plane disparity d;
 //   disparity, numer (B, D); gaps (B, D): |numer[i+1] - numer[i]| (the last entry is unused, the
 //   farthest plane's delta is last_delta); scale, denom (B, HW).
 // Per sample: tau_i = sigma_i * gaps_i * scale_p (i < D-1), sigma_{D-1} * last_delta;
@@ -313,31 +313,32 @@ struct Sizes {
 
 template <typename scalar_t>
 struct Inputs {
-  const scalar_t *rgba, *u, *v, *disparity, *gaps, *scale, *numer, *denom;
+  const scalar_t *rgb, *sigma, *u, *v, *disparity, *gaps, *scale, *numer, *denom;
   scalar_t last_delta, log_t_min, eps;
 };
 
-Sizes check_inputs(const at::Tensor& rgba, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
+Sizes check_inputs(const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
                    const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom) {
-  TORCH_CHECK(rgba.dim() == 5 && rgba.size(2) == 4, "rgba must be (B, D, 4, H, W), got ", rgba.sizes());
-  const int64_t B = rgba.size(0), D = rgba.size(1), H = rgba.size(3), W = rgba.size(4), HW = H * W;
+  TORCH_CHECK(rgb.dim() == 5 && rgb.size(2) == 3, "rgb must be (B, D, 3, H, W), got ", rgb.sizes());
+  const int64_t B = rgb.size(0), D = rgb.size(1), H = rgb.size(3), W = rgb.size(4), HW = H * W;
+  TORCH_CHECK(sigma.sizes() == at::IntArrayRef({B, D, 1, H, W}), "sigma must be (B, D, 1, H, W) like rgb, got ", sigma.sizes());
   TORCH_CHECK(H >= 2 && W >= 2 && HW < (int64_t(1) << 31), "warp_composite: planes must be 2 to 2^31 pixels, got ", H, "x", W);
-  for (const at::Tensor* t : {&rgba, &u, &v, &disparity, &gaps, &scale, &numer, &denom}) {
-    TORCH_CHECK(t->device().is_cpu() && t->is_contiguous() && t->scalar_type() == rgba.scalar_type(),
-                "warp_composite: every input must be a contiguous CPU tensor of rgba's dtype");
+  for (const at::Tensor* t : {&rgb, &sigma, &u, &v, &disparity, &gaps, &scale, &numer, &denom}) {
+    TORCH_CHECK(t->device().is_cpu() && t->is_contiguous() && t->scalar_type() == rgb.scalar_type(),
+                "warp_composite: every input must be a contiguous CPU tensor of rgb's dtype");
   }
   TORCH_CHECK(u.sizes() == at::IntArrayRef({B, HW, 2}) && v.sizes() == u.sizes(), "u, v must be (B, HW, 2)");
   for (const at::Tensor* t : {&disparity, &gaps, &numer}) TORCH_CHECK(t->sizes() == at::IntArrayRef({B, D}), "per-plane inputs must be (B, D)");
   for (const at::Tensor* t : {&scale, &denom}) TORCH_CHECK(t->sizes() == at::IntArrayRef({B, HW}), "per-pixel inputs must be (B, HW)");
-  const int64_t L = rgba.scalar_type() == at::kDouble ? Simd<double>::L : Simd<float>::L;
+  const int64_t L = rgb.scalar_type() == at::kDouble ? Simd<double>::L : Simd<float>::L;
   return {B, D, H, W, HW, (HW + L - 1) / L};
 }
 
 template <typename scalar_t>
-Inputs<scalar_t> pointers(const at::Tensor& rgba, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
+Inputs<scalar_t> pointers(const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
                           const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom,
                           double last_delta, double log_t_min, double eps) {
-  return {rgba.data_ptr<scalar_t>(), u.data_ptr<scalar_t>(), v.data_ptr<scalar_t>(), disparity.data_ptr<scalar_t>(),
+  return {rgb.data_ptr<scalar_t>(), sigma.data_ptr<scalar_t>(), u.data_ptr<scalar_t>(), v.data_ptr<scalar_t>(), disparity.data_ptr<scalar_t>(),
           gaps.data_ptr<scalar_t>(), scale.data_ptr<scalar_t>(), numer.data_ptr<scalar_t>(), denom.data_ptr<scalar_t>(),
           scalar_t(last_delta), scalar_t(log_t_min), scalar_t(eps)};
 }
@@ -370,7 +371,10 @@ struct Pixels {
     t.place_window();
     return t;
   }
-  const scalar_t* plane(int64_t j) const { return in.rgba + (b * s.D + j) * 4 * s.HW; }
+  // channel ch (R, G, B, σ) of plane j
+  const scalar_t* channel(int64_t j, int ch) const {
+    return ch < 3 ? in.rgb + ((b * s.D + j) * 3 + ch) * s.HW : in.sigma + (b * s.D + j) * s.HW;
+  }
   // τ_j = σ_j · δ_j: the plane gap times the per-ray factor, last_delta for the farthest plane
   V delta(int64_t j) const { return j == s.D - 1 ? splat<V>(in.last_delta) : in.gaps[b * s.D + j] * scale; }
   V transmittance(V log_t) const { return exp_nonpositive(log_t < in.log_t_min ? splat<V>(in.log_t_min) : log_t); }
@@ -387,14 +391,13 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
       V log_t{}, t_prev = splat<V>(1), r{}, g{}, bl{}, weighted_numer{};
       for (int64_t j = 0; j < s.D; ++j) {
         const Taps<scalar_t> taps = px.sampling_taps(j);
-        const scalar_t* plane = px.plane(j);
-        log_t -= taps.value(plane + 3 * s.HW) * px.delta(j);
+        log_t -= taps.value(px.channel(j, 3)) * px.delta(j);
         const V t_next = px.transmittance(log_t);
         const V w = t_prev - t_next;
         t_prev = t_next;
-        r += w * taps.value(plane);
-        g += w * taps.value(plane + s.HW);
-        bl += w * taps.value(plane + 2 * s.HW);
+        r += w * taps.value(px.channel(j, 0));
+        g += w * taps.value(px.channel(j, 1));
+        bl += w * taps.value(px.channel(j, 2));
         weighted_numer += w * in.numer[b * s.D + j];
       }
       const V op = 1 - t_prev, op_c = op < in.eps ? splat<V>(in.eps) : op;
@@ -408,23 +411,24 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
 }
 
 std::tuple<at::Tensor, at::Tensor, at::Tensor> forward(
-    const at::Tensor& rgba, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity, const at::Tensor& gaps,
-    const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, double last_delta, double log_t_min, double eps) {
-  const Sizes s = check_inputs(rgba, u, v, disparity, gaps, scale, numer, denom);
-  at::Tensor rgb = at::empty({s.B, 3, s.HW}, rgba.options());
-  at::Tensor depth = at::empty({s.B, s.HW}, rgba.options());
-  at::Tensor opacity = at::empty({s.B, s.HW}, rgba.options());
-  AT_DISPATCH_FLOATING_TYPES(rgba.scalar_type(), "warp_composite_forward", [&] {
-    forward_kernel<scalar_t>(s, pointers<scalar_t>(rgba, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps),
-                             rgb.data_ptr<scalar_t>(), depth.data_ptr<scalar_t>(), opacity.data_ptr<scalar_t>());
+    const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
+    const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, double last_delta,
+    double log_t_min, double eps) {
+  const Sizes s = check_inputs(rgb, sigma, u, v, disparity, gaps, scale, numer, denom);
+  at::Tensor image = at::empty({s.B, 3, s.HW}, rgb.options());
+  at::Tensor depth = at::empty({s.B, s.HW}, rgb.options());
+  at::Tensor opacity = at::empty({s.B, s.HW}, rgb.options());
+  AT_DISPATCH_FLOATING_TYPES(rgb.scalar_type(), "warp_composite_forward", [&] {
+    forward_kernel<scalar_t>(s, pointers<scalar_t>(rgb, sigma, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps),
+                             image.data_ptr<scalar_t>(), depth.data_ptr<scalar_t>(), opacity.data_ptr<scalar_t>());
   });
-  return {rgb, depth, opacity};
+  return {image, depth, opacity};
 }
 
 template <typename scalar_t>
 struct Grads {
   const scalar_t *rgb, *depth, *opacity;                 // incoming: (B, 3, HW), (B, HW), (B, HW)
-  scalar_t *samples, *rgba, *u, *v, *scale, *denom, *plane_partials;  // outgoing; samples (B, D, 4, HW) scratch
+  scalar_t *samples, *plane_rgb, *plane_sigma, *u, *v, *scale, *denom, *plane_partials;  // outgoing; samples (B, D, 4, HW) scratch
 };
 
 // Gradients of sum(g_rgb * rgb) + sum(g_depth * depth) + sum(g_opacity * opacity). With
@@ -452,8 +456,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
       T[0] = splat<V>(1);
       for (int64_t j = 0; j < D; ++j) {
         const Taps<scalar_t> taps = px.sampling_taps(j);
-        const scalar_t* plane = px.plane(j);
-        for (int ch = 0; ch < 4; ++ch) taps.sample(plane + ch * HW, c[4 * j + ch], cx[4 * j + ch], cy[4 * j + ch]);
+        for (int ch = 0; ch < 4; ++ch) taps.sample(px.channel(j, ch), c[4 * j + ch], cx[4 * j + ch], cy[4 * j + ch]);
         log_t -= c[4 * j + 3] * px.delta(j);
         T[j + 1] = px.transmittance(log_t);
         T_grad[j + 1] = log_t < in.log_t_min ? V{} : T[j + 1];
@@ -522,33 +525,34 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
                         lanes(g_samples + 3 * HW, p0, HW)};
         px.taps(j).scatter(acc.data(), g, px.n);
       }
-      scalar_t* plane = gr.rgba + task * 4 * HW;
+      scalar_t *g_rgb = gr.plane_rgb + task * 3 * HW, *g_sigma = gr.plane_sigma + task * HW;
       for (int64_t p = 0; p < HW; ++p) {
-        for (int ch = 0; ch < 4; ++ch) plane[ch * HW + p] = acc[4 * p + ch];
+        for (int ch = 0; ch < 3; ++ch) g_rgb[ch * HW + p] = acc[4 * p + ch];
+        g_sigma[p] = acc[4 * p + 3];
       }
     }
   });
 }
 
 std::vector<at::Tensor> backward(
-    const at::Tensor& rgba, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity, const at::Tensor& gaps,
-    const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, const at::Tensor& g_rgb,
+    const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
+    const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, const at::Tensor& g_image,
     const at::Tensor& g_depth, const at::Tensor& g_opacity, double last_delta, double log_t_min, double eps) {
-  const Sizes s = check_inputs(rgba, u, v, disparity, gaps, scale, numer, denom);
-  TORCH_CHECK(g_rgb.is_contiguous() && g_depth.is_contiguous() && g_opacity.is_contiguous(), "gradients must be contiguous");
-  at::Tensor g_samples = at::empty({s.B, s.D, 4, s.HW}, rgba.options());
-  at::Tensor g_rgba = at::empty_like(rgba), g_u = at::empty_like(u), g_v = at::empty_like(v);
+  const Sizes s = check_inputs(rgb, sigma, u, v, disparity, gaps, scale, numer, denom);
+  TORCH_CHECK(g_image.is_contiguous() && g_depth.is_contiguous() && g_opacity.is_contiguous(), "gradients must be contiguous");
+  at::Tensor g_samples = at::empty({s.B, s.D, 4, s.HW}, rgb.options());
+  at::Tensor g_rgb = at::empty_like(rgb), g_sigma = at::empty_like(sigma), g_u = at::empty_like(u), g_v = at::empty_like(v);
   at::Tensor g_scale = at::empty_like(scale), g_denom = at::empty_like(denom);
-  at::Tensor partials = at::empty({s.B, s.vectors, 2, s.D}, rgba.options());
-  AT_DISPATCH_FLOATING_TYPES(rgba.scalar_type(), "warp_composite_backward", [&] {
-    const Grads<scalar_t> grads{g_rgb.data_ptr<scalar_t>(), g_depth.data_ptr<scalar_t>(), g_opacity.data_ptr<scalar_t>(),
-                                g_samples.data_ptr<scalar_t>(), g_rgba.data_ptr<scalar_t>(), g_u.data_ptr<scalar_t>(),
-                                g_v.data_ptr<scalar_t>(), g_scale.data_ptr<scalar_t>(), g_denom.data_ptr<scalar_t>(),
-                                partials.data_ptr<scalar_t>()};
-    backward_kernel<scalar_t>(s, pointers<scalar_t>(rgba, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps), grads);
+  at::Tensor partials = at::empty({s.B, s.vectors, 2, s.D}, rgb.options());
+  AT_DISPATCH_FLOATING_TYPES(rgb.scalar_type(), "warp_composite_backward", [&] {
+    const Grads<scalar_t> grads{g_image.data_ptr<scalar_t>(), g_depth.data_ptr<scalar_t>(), g_opacity.data_ptr<scalar_t>(),
+                                g_samples.data_ptr<scalar_t>(), g_rgb.data_ptr<scalar_t>(), g_sigma.data_ptr<scalar_t>(),
+                                g_u.data_ptr<scalar_t>(), g_v.data_ptr<scalar_t>(), g_scale.data_ptr<scalar_t>(),
+                                g_denom.data_ptr<scalar_t>(), partials.data_ptr<scalar_t>()};
+    backward_kernel<scalar_t>(s, pointers<scalar_t>(rgb, sigma, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps), grads);
   });
   const at::Tensor per_plane = partials.sum(1);  // (B, 2, D)
-  return {g_rgba, g_u, g_v, per_plane.select(1, 0).contiguous(), g_scale, per_plane.select(1, 1).contiguous(), g_denom};
+  return {g_rgb, g_sigma, g_u, g_v, per_plane.select(1, 0).contiguous(), g_scale, per_plane.select(1, 1).contiguous(), g_denom};
 }
 
 }  // namespace

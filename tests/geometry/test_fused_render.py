@@ -82,14 +82,16 @@ def test_fused_render_without_autograd_matches():
 
 
 def test_fused_kernel_rejects_bad_shapes_with_a_clear_error():
-    rgba = torch.rand(1, 3, 4, 8, 8)
+    rgb, sigma = torch.rand(1, 3, 3, 8, 8), torch.rand(1, 3, 1, 8, 8)
     u = v = torch.zeros(1, 64, 2)
     per_plane, per_pixel = torch.ones(1, 3), torch.ones(1, 64)
     fused.available()
     with pytest.raises(RuntimeError, match=r"per-pixel inputs must be \(B, HW\)"):
-        torch.ops.mononerf_render.forward(rgba, u, v, per_plane, per_plane, torch.ones(1, 63), per_plane, per_pixel, 1e3, -80.0, 1e-6)
-    with pytest.raises(RuntimeError, match="contiguous CPU tensor of rgba's dtype"):
-        torch.ops.mononerf_render.forward(rgba, u.double(), v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6)
+        torch.ops.mononerf_render.forward(rgb, sigma, u, v, per_plane, per_plane, torch.ones(1, 63), per_plane, per_pixel, 1e3, -80.0, 1e-6)
+    with pytest.raises(RuntimeError, match="contiguous CPU tensor of rgb's dtype"):
+        torch.ops.mononerf_render.forward(rgb, sigma, u.double(), v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6)
+    with pytest.raises(RuntimeError, match=r"sigma must be \(B, D, 1, H, W\) like rgb"):
+        torch.ops.mononerf_render.forward(rgb, sigma[:, :2], u, v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6)
 
 
 def test_fused_renderer_can_be_switched_off():
