@@ -14,9 +14,10 @@
 // horizontal neighbours is one element of a 64-bit gather. Without AVX-512 the taps are lane loops.
 //
 // Shapes (B batch, D planes, HW target = source pixels, all contiguous):
-//   planes rgb (B, D, 3, H, W) and sigma (B, D, 1, H, W); u, v (B, HW, 2): grid_sample coordinates u + d v of plane disparity d;
-//   disparity, numer (B, D); gaps (B, D): |numer[i+1] - numer[i]| (the last entry is unused, the
-//   farthest plane's delta is last_delta); scale, denom (B, HW).
+//   planes rgb (B, D, 3, H, W) and sigma (B, D, 1, H, W); u, v (B, HW, 2): grid_sample
+//   coordinates u + d v of plane disparity d; disparity, numer (B, D); gaps (B, D):
+//   |numer[i+1] - numer[i]| (the last entry is unused, the farthest plane's delta is last_delta);
+//   scale, denom (B, HW).
 // Per sample: tau_i = sigma_i * gaps_i * scale_p (i < D-1), sigma_{D-1} * last_delta;
 //   T_i = exp(max(-sum_{j<i} tau_j, log_t_min)); w_i = T_i - T_{i+1};
 //   rgb = sum w_i c_i, opacity = 1 - T_D, depth = (sum w_i numer_i) / denom / max(opacity, eps).
@@ -264,9 +265,9 @@ struct Deinterleave {
 // pixel is repeated, so tail lanes compute finite values that are never stored.
 template <typename scalar_t>
 inline typename Simd<scalar_t>::V lanes(const scalar_t* x, int64_t p0, int64_t HW, int stride = 1, int offset = 0) {
-  typename Simd<scalar_t>::V out;
   typedef typename Simd<scalar_t>::V V;
   constexpr int L = Simd<scalar_t>::L;
+  V out;
   if (stride == 1 && p0 + L <= HW) {
     std::memcpy(&out, x + p0, sizeof out);
     return out;
@@ -277,7 +278,7 @@ inline typename Simd<scalar_t>::V lanes(const scalar_t* x, int64_t p0, int64_t H
     std::memcpy(&hi, x + 2 * p0 + L, sizeof hi);
     return __builtin_shuffle(lo, hi, Deinterleave<scalar_t>::index(offset));
   }
-  for (int l = 0; l < Simd<scalar_t>::L; ++l) out[l] = x[std::min<int64_t>(p0 + l, HW - 1) * stride + offset];
+  for (int l = 0; l < L; ++l) out[l] = x[std::min<int64_t>(p0 + l, HW - 1) * stride + offset];
   return out;
 }
 
