@@ -15,8 +15,8 @@ is applied once to the running sums instead of forming ``z`` and ``δ`` for ever
 the separable case runs warp and compositing as one fused kernel with its own backward pass
 (``warp_composite_fused``, rendering/fused.py), which never stores the warped planes. The
 validity mask is solved per pixel as an interval of plane disparities (``count_valid_planes``).
-Without autograd (viewing, evaluation) the compositing runs in place, and an ``MPI`` keeps its
-RGBA planes for the next view. Every path is checked against a per-plane reference in
+Without autograd (viewing, evaluation) the compositing runs in place, and on the PyTorch path an
+``MPI`` keeps its RGBA planes for the next view (the fused kernel reads ``rgb`` and ``sigma``). Every path is checked against a per-plane reference in
 tests/geometry/test_rendering.py, and the fused kernel against the PyTorch path in
 tests/geometry/test_fused_render.py.
 """
