@@ -71,7 +71,8 @@ def usable(planes: torch.Tensor) -> bool:
 
 
 class WarpComposite(torch.autograd.Function):
-    """(rgb (B,3,HW), depth (B,HW), opacity (B,HW)) of the separable render; see warp_composite.cpp."""
+    """(image (B,3,HW), depth (B,HW), opacity (B,HW)) of the separable render of planes rgb
+    (B,D,3,H,W) and sigma (B,D,1,H,W); see warp_composite.cpp."""
 
     @staticmethod
     def forward(ctx, rgb, sigma, u, v, disparity, gaps, scale, numer, denom, constants):
@@ -81,8 +82,8 @@ class WarpComposite(torch.autograd.Function):
         return torch.ops.mononerf_render.forward(*inputs, *constants)
 
     @staticmethod
-    def backward(ctx, g_rgb, g_depth, g_opacity):
-        grads = [g.contiguous() for g in (g_rgb, g_depth, g_opacity)]  # unused outputs come as zeros
+    def backward(ctx, g_image, g_depth, g_opacity):
+        grads = [g.contiguous() for g in (g_image, g_depth, g_opacity)]  # unused outputs come as zeros
         g_rgb, g_sigma, g_u, g_v, g_gaps, g_scale, g_numer, g_denom = torch.ops.mononerf_render.backward(
             *ctx.saved_tensors, *grads, *ctx.constants
         )

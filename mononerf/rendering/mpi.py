@@ -16,9 +16,9 @@ the separable case runs warp and compositing as one fused kernel with its own ba
 (``warp_composite_fused``, rendering/fused.py), which never stores the warped planes. The
 validity mask is solved per pixel as an interval of plane disparities (``count_valid_planes``).
 Without autograd (viewing, evaluation) the compositing runs in place, and on the PyTorch path an
-``MPI`` keeps its RGBA planes for the next view (the fused kernel reads ``rgb`` and ``sigma``). Every path is checked against a per-plane reference in
-tests/geometry/test_rendering.py, and the fused kernel against the PyTorch path in
-tests/geometry/test_fused_render.py.
+``MPI`` keeps its RGBA planes for the next view (the fused kernel reads ``rgb`` and ``sigma``).
+Every path is checked against a per-plane reference in tests/geometry/test_rendering.py, and the
+fused kernel against the PyTorch path in tests/geometry/test_fused_render.py.
 """
 
 from dataclasses import dataclass
@@ -175,11 +175,11 @@ def warp_composite_fused(
     """
     B, _, _, height, width = rgb.shape
     gaps = F.pad((numer[:, 1:] - numer[:, :-1]).abs(), (0, 1))  # the last entry is unused
-    rgb, depth, opacity = WarpComposite.apply(
+    image, depth, opacity = WarpComposite.apply(
         rgb, sigma, u, v, disparity, gaps, ray_norm / denom, numer, denom, (LAST_DELTA, LOG_T_MIN, EPS)
     )
     return {
-        "rgb": rgb.view(B, 3, height, width),
+        "rgb": image.view(B, 3, height, width),
         "depth": depth.view(B, 1, height, width),
         "opacity": opacity.view(B, 1, height, width),
     }

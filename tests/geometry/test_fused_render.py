@@ -32,7 +32,8 @@ def _scene(dtype, B=2, D=5, H=13, W=17):
     rgb = torch.rand(B, D, 3, H, W, dtype=dtype, requires_grad=True)
     sigma = (torch.rand(B, D, 1, H, W, dtype=dtype) * 4).requires_grad_()
     disparity = torch.linspace(2.0, 0.1, D, dtype=dtype)[None].repeat(B, 1)
-    K = torch.tensor([[16.0 * W / 17, 0, W / 2], [0, 16.0 * W / 17, H / 2], [0, 0, 1]], dtype=dtype)[None].repeat(B, 1, 1)
+    f = 16.0 * W / 17  # the same field of view at both sizes
+    K = torch.tensor([[f, 0, W / 2], [0, f, H / 2], [0, 0, 1]], dtype=dtype)[None].repeat(B, 1, 1)
     return rgb, sigma, disparity, K
 
 
