@@ -39,19 +39,15 @@ def _phase_taps(w: torch.Tensor, dim: int, phase_dim: int) -> torch.Tensor:
     return torch.stack([odd, even], phase_dim)
 
 
-def _phase_pairs(phases: torch.Tensor, image: torch.Tensor):
-    """Matching views of the phase-major maps (N, 4C, P, Q) and the image (N, C, 2P−2, 2Q−2).
+def _pixel_view(image: torch.Tensor) -> torch.Tensor:
+    """(N, C, 2P, 2Q) → (N, C, P, 2, Q, 2): pixel (2k+a, 2l+b) at ``[:, :, k, a, l, b]``."""
+    P, Q = image.shape[-2] // 2, image.shape[-1] // 2
+    return image.unflatten(2, (P, 2)).unflatten(4, (Q, 2))
 
-    Image pixel (2i+a, 2j+b) is phase (1−a, 1−b) at position (i+a, j+b). Yields
-    ``(phase map, used part of it, image part)`` per phase.
-    """
-    P, Q = phases.shape[-2:]
-    grouped = phases.unflatten(1, (2, 2, -1))  # (N, row phase, column phase, C, P, Q)
-    pixels = image.unflatten(2, (P - 1, 2)).unflatten(4, (Q - 1, 2))  # (N, C, i, a, j, b)
-    for a in (0, 1):
-        for b in (0, 1):
-            phase = grouped[:, 1 - a, 1 - b]
-            yield phase, phase[..., a : a + P - 1, b : b + Q - 1], pixels[:, :, :, a, :, b]
+
+def _phase_view(phases: torch.Tensor) -> torch.Tensor:
+    """Phase-major (N, 4C, P, Q) → (N, C, P, 2, Q, 2), indexed like ``_pixel_view``: phase (a, b) at (k, l)."""
+    return phases.unflatten(1, (2, 2, -1)).permute(0, 3, 4, 1, 5, 2)
 
 
 def _memory_format(x: torch.Tensor) -> torch.memory_format:
@@ -59,41 +55,70 @@ def _memory_format(x: torch.Tensor) -> torch.memory_format:
     return torch.channels_last if channels_last else torch.contiguous_format
 
 
-class _InterleavePhases(torch.autograd.Function):
-    """Phase-major 2×2-convolution outputs (N, 4C, P, Q) → upsampled image (N, C, 2P−2, 2Q−2).
+def _sum_over_planes(x: torch.Tensor, images: int) -> torch.Tensor:
+    """(images·D, C, H, W) → (images, C, H, W), summing each image's D planes.
 
-    One strided copy each way, in the input's memory format (a pixel shuffle and a crop would
-    cost three passes in the backward and return NCHW gradients to channels-last convolutions).
+    Reduced in the memory order: summing the outer dimension of a channels-last tensor as laid
+    out logically is 20× slower on the CPU.
+    """
+    if _memory_format(x) is torch.channels_last:
+        return x.permute(0, 2, 3, 1).unflatten(0, (images, -1)).sum(1).permute(0, 3, 1, 2)
+    return x.unflatten(0, (images, -1)).sum(1)
+
+
+class _InterleavePhases(torch.autograd.Function):
+    """Phase-major 2×2-convolution outputs (N, 4C, P, Q), plus ``bias`` (N, C) and ``shared``
+    (B, C, 2P, 2Q) (one term per image, added to each of its N/B planes), either None → the
+    upsampled image, reflect-padded by one pixel, (N, C, 2P, 2Q).
+
+    Padded pixel (2k+a, 2l+b) is phase (a, b) at (k, l): the interleave is one strided copy, in
+    the input's memory format. The phases' first and last row and column are the padding, which
+    the image does not read; they are overwritten with their reflections (a pixel shuffle, a pad
+    and a separate bias add would cost three more passes each way).
     """
 
     @staticmethod
-    def forward(ctx, phases: torch.Tensor) -> torch.Tensor:
+    def forward(ctx, phases: torch.Tensor, bias: torch.Tensor | None, shared: torch.Tensor | None) -> torch.Tensor:
         N, C4, P, Q = phases.shape
-        ctx.memory_format = _memory_format(phases)
+        ctx.memory_format, ctx.images = _memory_format(phases), None if shared is None else shared.shape[0]
         image = torch.empty(
-            N, C4 // 4, 2 * P - 2, 2 * Q - 2, dtype=phases.dtype, device=phases.device, memory_format=ctx.memory_format
+            N, C4 // 4, 2 * P, 2 * Q, dtype=phases.dtype, device=phases.device, memory_format=ctx.memory_format
         )
-        for _, used, pixels in _phase_pairs(phases, image):
-            pixels.copy_(used)
+        _pixel_view(image).copy_(_phase_view(phases))
+        if bias is not None:
+            image.add_(bias[:, :, None, None])
+        if shared is not None:
+            image.unflatten(0, (ctx.images, -1)).add_(shared[:, None])
+        image[..., 0, :], image[..., -1, :] = image[..., 2, :], image[..., -3, :]
+        image[..., :, 0], image[..., :, -1] = image[..., :, 2], image[..., :, -3]
         return image
 
     @staticmethod
-    def backward(ctx, grad_image: torch.Tensor) -> torch.Tensor:
+    def backward(ctx, grad_image: torch.Tensor):
         N, C, H, W = grad_image.shape
+        grad_bias = grad_image.sum((2, 3)) if ctx.needs_input_grad[1] else None
+        grad_shared = _sum_over_planes(grad_image, ctx.images) if ctx.needs_input_grad[2] else None
         grad = torch.empty(
-            N, 4 * C, H // 2 + 1, W // 2 + 1, dtype=grad_image.dtype, device=grad_image.device, memory_format=ctx.memory_format
+            N, 4 * C, H // 2, W // 2, dtype=grad_image.dtype, device=grad_image.device, memory_format=ctx.memory_format
         )
-        P, Q = grad.shape[-2:]
-        for k, (phase, used, pixels) in enumerate(_phase_pairs(grad, grad_image)):
-            a, b = divmod(k, 2)
-            used.copy_(pixels)
-            phase[..., (1 - a) * (P - 1), :] = 0  # the row and column that no image pixel reads
-            phase[..., :, (1 - b) * (Q - 1)] = 0
-        return grad
+        _phase_view(grad).copy_(_pixel_view(grad_image))
+        phases = grad.unflatten(1, (2, 2, -1))  # (N, row phase, column phase, C, P, Q)
+        for border, reflection, phase in ((0, 1, 0), (-1, -2, 1)):  # padded row 0 is row 2, row −1 is row −3
+            phases[:, phase, :, :, reflection].add_(phases[:, phase, :, :, border])
+            phases[:, phase, :, :, border] = 0
+            phases[:, :, phase, ..., reflection].add_(phases[:, :, phase, ..., border])
+            phases[:, :, phase, ..., border] = 0
+        return grad, grad_bias, grad_shared
 
 
-def upsample_conv3x3(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-    """``conv3x3(upsample(x), weight)`` without forming the upsampled tensor.
+def upsample_conv3x3(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None, shared: torch.Tensor | None = None
+) -> torch.Tensor:
+    """``pad1(conv3x3(upsample(x), weight) + bias + shared)`` without forming the upsampled tensor.
+
+    x: (N, I, h, w); weight: (O, I, 3, 3); bias: (O,) (the same for every plane), (N, O) or
+    None; shared: (B, O, 2h+2, 2w+2), reflect-padded, added to each of the N/B planes of an
+    image, or None. Returns the reflect-padded (N, O, 2h+2, 2w+2).
 
     Reflection padding of a nearest-upsampled image is replicate padding of the image, so every
     output pixel is a 2×2 convolution of the replicate-padded input with one of four phase
@@ -103,7 +128,10 @@ def upsample_conv3x3(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
     out_channels, in_channels = weight.shape[:2]
     rows = _phase_taps(weight, 2, 0)  # (row phase, O, I, 2, 3)
     kernels = _phase_taps(rows, 4, 1).reshape(4 * out_channels, in_channels, 2, 2)  # phase-major
-    return _InterleavePhases.apply(F.conv2d(pad1(x, "replicate"), kernels))
+    per_plane = bias is not None and bias.dim() == 2
+    phases = F.conv2d(pad1(x, "replicate"), kernels, None if bias is None or per_plane else bias.repeat(4))
+    to = lambda t: t.to(phases.dtype) if t is not None else None  # noqa: E731
+    return _InterleavePhases.apply(phases, to(bias) if per_plane else None, to(shared))
 
 
 def upsample(x: torch.Tensor) -> torch.Tensor:

@@ -19,7 +19,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch.utils.checkpoint import checkpoint as checkpointed
 
-from mononerf.models.layers import conv3x3, pad1, positional_encoding, upsample_conv3x3
+from mononerf.models.layers import pad1, positional_encoding, upsample_conv3x3
 from mononerf.rendering.mpi import MPI
 
 
@@ -27,7 +27,9 @@ class PlaneConditionedConv(nn.Module):
     """3×3 reflect-padded convolution over ``cat([x (B·D), shared (B), PE (B·D, broadcast)])`` + ELU.
 
     The weights are those of one ``nn.Conv2d`` over the concatenated channels; the forward pass
-    splits them by input group. ``upsample=True``: ``x`` is nearest-upsampled ×2 first.
+    splits them by input group. ``upsample=True``: ``x`` is nearest-upsampled ×2 first, and the
+    output is returned reflect-padded by one pixel, as the next layer and the head read it; a
+    layer without upsampling reads ``x`` padded that way.
     """
 
     def __init__(self, plane_channels: int, shared_channels: int, pe_channels: int, out_channels: int, upsample: bool = False):
@@ -37,18 +39,25 @@ class PlaneConditionedConv(nn.Module):
         self.conv = nn.Conv2d(sum(self.splits), out_channels, 3, padding=1, padding_mode="reflect")
 
     def forward(self, x: torch.Tensor | None, shared: torch.Tensor | None, pe: torch.Tensor) -> torch.Tensor:
-        """x: (B·D, Cp, h, w) or None; shared: (B, Cs, h, w) or None; pe: (B, D, Cpe). Returns (B·D, Cout, h, w)."""
+        """pe: (B, D, Cpe); shared: (B, Cs, h, w) or None. Without upsampling: x (B·D, Cp, h+2, w+2)
+        (padded) or None → (B·D, Cout, h, w). With: x (B·D, Cp, h/2, w/2) → (B·D, Cout, h+2, w+2)."""
         B, D, _ = pe.shape
         w_plane, w_shared, w_pe = torch.split(self.conv.weight, self.splits, dim=1)
-        bias = (pe.reshape(B * D, -1) @ w_pe.sum(dim=(2, 3)).t() + self.conv.bias)[:, :, None, None]
+        if w_pe.shape[1]:
+            bias = pe.reshape(B * D, -1) @ w_pe.sum(dim=(2, 3)).t() + self.conv.bias  # (B·D, Cout)
+        else:
+            bias = self.conv.bias  # (Cout,), the same for every plane: the convolution adds it
+        s = None if shared is None else F.conv2d(pad1(shared), w_shared)
+        if self.upsample:
+            return F.elu(upsample_conv3x3(x, w_plane, bias, None if s is None else pad1(s)), inplace=True)
         if x is None:
-            s = F.conv2d(pad1(shared), w_shared)
-            out = (bias.to(s.dtype).view(B, D, -1, 1, 1) + s[:, None]).flatten(0, 1)
+            out = (bias.to(s.dtype).expand(B * D, -1).view(B, D, -1, 1, 1) + s[:, None]).flatten(0, 1)
             return F.elu(out, inplace=True)
-        plane = upsample_conv3x3(x, w_plane) if self.upsample else F.conv2d(pad1(x), w_plane)
-        out = plane + bias.to(plane.dtype)
-        if shared is not None:
-            out.view(B, D, *out.shape[1:]).add_(F.conv2d(pad1(shared), w_shared)[:, None])
+        out = F.conv2d(x, w_plane, bias if bias.dim() == 1 else None)
+        if bias.dim() == 2:
+            out.add_(bias.to(out.dtype)[:, :, None, None])
+        if s is not None:
+            out.view(B, D, *out.shape[1:]).add_(s[:, None])
         return F.elu(out, inplace=True)
 
 
@@ -116,6 +125,6 @@ class MPIDecoder(nn.Module):
             x = self.up1[k](x, features[i - 1] if i > 0 else None, pe if i > 0 else no_pe)
             if i < self.num_scales:
                 head = self.heads[i]
-                out = conv3x3(x, head.weight, head.bias).contiguous()
+                out = F.conv2d(x, head.weight, head.bias).contiguous()  # x is padded
                 raw[i] = out.view(B, D, 4, *out.shape[-2:])
         return raw

@@ -95,7 +95,8 @@ def test_plane_conditioned_conv_equals_concatenated_conv():
     )
     naive = F.elu(layer.conv(naive_in))  # nn.Conv2d with padding_mode="reflect"
     assert isinstance(layer.conv, nn.Conv2d) and layer.conv.padding_mode == "reflect"
-    assert torch.allclose(layer(x, shared, pe), naive, atol=1e-10)
+    padded = F.pad(x, (1, 1, 1, 1), mode="reflect")  # a layer without upsampling reads its input padded
+    assert torch.allclose(layer(padded, shared, pe), naive, atol=1e-10)
 
 
 def test_depth_encoder_batchnorm_uses_pytorch_momentum():

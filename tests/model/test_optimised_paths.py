@@ -39,13 +39,35 @@ def _reference_decode(decoder: MPIDecoder, features, disparity) -> list[torch.Te
     return raw
 
 
+@pytest.mark.parametrize("channels_last", [False, True])
 @pytest.mark.parametrize("size", [(1, 1), (2, 3), (5, 4)])
-def test_upsample_conv_equals_conv_of_upsampled(size):
+def test_upsample_conv_equals_padded_conv_of_upsampled(size, channels_last):
     torch.manual_seed(0)
-    x = torch.randn(2, 3, *size, dtype=torch.float64)
-    weight = torch.randn(5, 3, 3, 3, dtype=torch.float64)
-    reference = F.conv2d(F.pad(upsample(x), (1, 1, 1, 1), mode="reflect"), weight)
-    assert torch.allclose(upsample_conv3x3(x, weight), reference, atol=1e-12)
+    B, D = 2, 3
+    x = torch.randn(B * D, 3, *size, dtype=torch.float64, requires_grad=True)
+    weight = torch.randn(5, 3, 3, 3, dtype=torch.float64, requires_grad=True)
+    bias = torch.randn(B * D, 5, dtype=torch.float64, requires_grad=True)
+    shared = torch.randn(B, 5, 2 * size[0], 2 * size[1], dtype=torch.float64, requires_grad=True)
+    inputs = (x, weight, bias, shared)
+
+    def reference(x, weight, bias, shared):
+        out = F.conv2d(F.pad(upsample(x), (1, 1, 1, 1), mode="reflect"), weight)
+        out = out + bias[:, :, None, None] + shared.repeat_interleave(D, 0)
+        return F.pad(out, (1, 1, 1, 1), mode="reflect")
+
+    def fast(x, weight, bias, shared):
+        if channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return upsample_conv3x3(x, weight, bias, F.pad(shared, (1, 1, 1, 1), mode="reflect"))
+
+    got = fast(*inputs)
+    if min(size) > 1:  # a 1×1 input is contiguous in both layouts
+        assert got.is_contiguous(memory_format=torch.channels_last if channels_last else torch.contiguous_format)
+    assert torch.allclose(got, reference(*inputs), atol=1e-12)
+    grad_out = torch.randn_like(got)
+    expected = torch.autograd.grad(reference(*inputs), inputs, grad_out)
+    for g, e in zip(torch.autograd.grad(got, inputs, grad_out), expected):
+        assert torch.allclose(g, e, atol=1e-10)
 
 
 def _features(batch: int, height: int, width: int) -> list[torch.Tensor]:
