@@ -35,18 +35,28 @@ def warp_target_to_source(
 
 
 @full_precision
+def identity_errors(source: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Photometric error of the unwarped targets (B,M,3,H,W) against the source (B,3,H,W), (B,M,H,W):
+    what a static camera would explain (monodepth2 auto-masking). It does not depend on the
+    network, so one evaluation serves every scale."""
+    B, M = targets.shape[:2]
+    return photometric_error(targets.flatten(0, 1), source.repeat_interleave(M, 0)).view(B, M, *source.shape[-2:])
+
+
+@full_precision
 def reprojection(
     source: torch.Tensor,
     targets: torch.Tensor,
     depth_source: torch.Tensor,
     T_s2t: torch.Tensor,
     K: torch.Tensor,
-    automask: bool = True,
+    identity: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Minimum photometric reprojection error over M targets.
 
     Args:
-        source: (B,3,H,W); targets: (B,M,3,H,W); depth_source: (B,1,H,W); T_s2t: (B,M,4,4); K: (B,3,3).
+        source: (B,3,H,W); targets: (B,M,3,H,W); depth_source: (B,1,H,W); T_s2t: (B,M,4,4); K: (B,3,3);
+        identity: ``identity_errors(source, targets)`` to auto-mask with, or None.
     Returns:
         (loss, selection mask (B,1,H,W): pixels whose minimum is a warped target, i.e. kept by auto-masking).
     """
@@ -57,11 +67,7 @@ def reprojection(
         T_s2t.flatten(0, 1),
         K.repeat_interleave(M, 0),
     )
-    src = source.repeat_interleave(M, 0)
-    errors = photometric_error(warped, src).view(B, M, *source.shape[-2:])
-    identity = None
-    if automask:
-        identity = photometric_error(targets.flatten(0, 1), src).view(B, M, *source.shape[-2:])
+    errors = photometric_error(warped, source.repeat_interleave(M, 0)).view(B, M, *source.shape[-2:])
     best, selection = min_reprojection(errors, identity)
     return best.mean(), selection
 

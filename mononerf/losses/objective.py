@@ -4,7 +4,7 @@ from dataclasses import dataclass
 
 import torch
 
-from mononerf.losses.calibration import inverse_depth_consistency, reprojection
+from mononerf.losses.calibration import identity_errors, inverse_depth_consistency, reprojection
 from mononerf.losses.photometric import dssim_map, l1_map, masked_mean
 from mononerf.losses.smoothness import edge_aware_smoothness
 from mononerf.images import resize_like
@@ -64,6 +64,8 @@ class MonoNeRFObjective:
         tgt = images[:, targets].flatten(0, 1)
         terms = {k: source.new_zeros(()) for k in ("l1", "ssim", "smooth", "smooth_mono", "consist", "reproj")}
         total_scale_weight = 0.0
+        automask = self.calibration and self.w.automask
+        identity = identity_errors(source, images[:, targets]) if automask else None
         for scale, (rs, rt) in enumerate(zip(out["source"], out["target"])):
             sw = self.w.scale_decay**scale
             total_scale_weight += sw
@@ -80,9 +82,7 @@ class MonoNeRFObjective:
                     mono_depth = scale_only_gradient(mono_depth)
                 terms["consist"] += sw * inverse_depth_consistency(mono_depth, rs["depth"])
                 depth_full = 1.0 / resize_like(out["mono_disp"][scale], source.shape[-2:])
-                loss, selection = reprojection(
-                    source, images[:, targets], depth_full, out["T_s2t"], K[:, s], self.w.automask
-                )
+                loss, _ = reprojection(source, images[:, targets], depth_full, out["T_s2t"], K[:, s], identity)
                 terms["reproj"] += sw * loss
         terms = {k: v / total_scale_weight for k, v in terms.items()}
         terms["total"] = sum(getattr(self.w, k) * terms[k] for k in ("l1", "ssim", "smooth", "smooth_mono", "consist", "reproj"))

@@ -85,9 +85,9 @@ def test_ground_truth_depth_and_pose_give_near_zero_reprojection(clip_batch):
     targets = [j for j in range(b["images"].shape[1]) if j != s]
     T = torch.stack([relative_pose(b["c2w"][:, s], b["c2w"][:, j]) for j in targets], dim=1)
     depth = b["depth"][:, s].clamp_min(0.1)
-    gt, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, T, b["K"][:, s], automask=False)
-    zero, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, torch.eye(4).expand_as(T), b["K"][:, s], automask=False)
-    wrong, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, torch.linalg.inv(T), b["K"][:, s], automask=False)
+    gt, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, T, b["K"][:, s])
+    zero, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, torch.eye(4).expand_as(T), b["K"][:, s])
+    wrong, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, torch.linalg.inv(T), b["K"][:, s])
     assert gt < 0.5 * zero and gt < 0.5 * wrong
 
 
