@@ -318,11 +318,16 @@ def step_flops(step: TrainStep) -> dict:
 
 
 def matmul_flops_per_s(device: torch.device, dtype: torch.dtype, size: int, repeats: int = 5) -> float:
-    """Achieved FLOP/s of a square ``size``² matmul on this device and dtype."""
+    """FLOP/s of a square ``size``² matmul on this device and dtype, the best of ``repeats``: the
+    reference of ``%matmul`` is what the machine reaches, not a slow moment of it."""
     a = torch.randn(size, size, device=device, dtype=dtype)
     b = torch.randn(size, size, device=device, dtype=dtype)
-    seconds = statistics.median(timed(lambda: a @ b, repeats, 2, device))
+    seconds = min(timed(lambda: a @ b, repeats, 2, device))
     return 2 * size**3 / seconds
+
+
+def matmul_size(args, device: torch.device) -> int:
+    return args.matmul_size or (8192 if device.type == "cuda" else 2048)
 
 
 def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device) -> dict:
@@ -333,7 +338,10 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
     batch = random_clip(bc, int(cfg.data.clip_length), device)
     step = TrainStep(module, optimizer, batch, args.precision, cfg.trainer.get("gradient_clip_val"))
     reset_peak_memory(device)
+    dtype = torch.bfloat16 if args.precision == "bf16" else torch.float32
+    matmul = [matmul_flops_per_s(device, dtype, matmul_size(args, device))]
     times = timed(step, args.steps, args.warmup, device)
+    matmul.append(matmul_flops_per_s(device, dtype, matmul_size(args, device)))
     seconds = statistics.median(times)
     result = {
         "step_s": round(seconds, 4),
@@ -349,6 +357,7 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
         flops = step_flops(step)
         result["flops"] = flops
         result["achieved_flop_per_s"] = flops["total"] / seconds
+        result["matmul_flop_per_s"] = max(matmul)  # just before and after the timed steps
     return result
 
 
@@ -519,14 +528,15 @@ def table(report: dict) -> str:
     """Human-readable summary of ``report``."""
     lines = [
         f"{report['machine']['device']}, {report['precision']}, {report['machine']['torch_threads']} threads, "
-        f"load {report['machine']['loadavg']} -> {report['loadavg_end']}",
+        f"load {report['machine']['loadavg']} -> {report['loadavg_end']}; %matmul against the best matmul "
+        f"of the run's start ({report['matmul_flop_per_s'] / 1e9:.0f} GFLOP/s) and the config's own",
         f"{'config':<16}{'s/step':>9}{'img/s':>8}{'peak MB':>10}{'tensor MB':>10}{'GFLOP':>9}{'%matmul':>9}"
         f"{'depth ms':>10}{'MPI ms':>9}{'views/s':>9}{'clips/s':>9}{'shards':>8}",
     ]
     for name, r in report["configs"].items():
         t, i, d = r.get("train", {}), r.get("inference", {}), r.get("data", {})
         flops = t.get("flops", {}).get("total")
-        ratio = t["achieved_flop_per_s"] / report["matmul_flop_per_s"] if "achieved_flop_per_s" in t else None
+        ratio = t.get("flop_ratio_to_matmul")
         cells = [
             t.get("step_s"), t.get("images_per_s"), t.get("peak_memory_mb"), t.get("tensor_peak_mb"),
             flops / 1e9 if flops else None, 100 * ratio if ratio else None,
@@ -646,7 +656,7 @@ def main(argv=None) -> dict:
         "command": " ".join(["python -m mononerf.bench", *(argv if argv is not None else sys.argv[1:])]),
         "machine": machine(device),
         "precision": args.precision,
-        "matmul_flop_per_s": matmul_flops_per_s(device, dtype, args.matmul_size or (8192 if device.type == "cuda" else 2048)),
+        "matmul_flop_per_s": matmul_flops_per_s(device, dtype, matmul_size(args, device)),
         "configs": {},
     }
     argv = list(argv if argv is not None else sys.argv[1:])
@@ -657,8 +667,10 @@ def main(argv=None) -> dict:
             print(f"{bc} ...", file=sys.stderr, flush=True)
             result = run_config_in_subprocess(str(bc), argv)
         report["configs"][str(bc)] = result
-        if "achieved_flop_per_s" in result.get("train", {}):
-            result["train"]["flop_ratio_to_matmul"] = round(result["train"]["achieved_flop_per_s"] / report["matmul_flop_per_s"], 3)
+        train = result.get("train", {})
+        if "achieved_flop_per_s" in train:  # against the fastest matmul of the run and of this config
+            reference = max(report["matmul_flop_per_s"], train["matmul_flop_per_s"])
+            train["flop_ratio_to_matmul"] = round(train["achieved_flop_per_s"] / reference, 3)
     report["loadavg_end"] = [round(v, 2) for v in os.getloadavg()]
     text = json.dumps(report, indent=1)
     print(text)
