@@ -7,7 +7,8 @@ and the convolutions pad by reflection, a convolution over ``[per-plane x, share
 equals ``conv_x(x) + conv_skip(skip) + bias(d)`` exactly. ``PlaneConditionedConv`` evaluates it
 that way, so the shared encoder features are convolved once per image instead of once per plane,
 and it folds the nearest ×2 upsampling in front of it into the per-plane convolution
-(``upsample_conv3x3``).
+(``upsample_conv3x3``), which returns its output already reflect-padded for the two layers that
+read it (the next convolution and the head).
 
 Speed and memory options (none changes the function computed): ``channels_last`` runs the
 convolutions in NHWC layout; ``plane_chunk`` decodes that many planes at a time and, with
