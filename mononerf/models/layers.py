@@ -72,9 +72,10 @@ class _InterleavePhases(torch.autograd.Function):
     upsampled image, reflect-padded by one pixel, (N, C, 2P, 2Q).
 
     Padded pixel (2k+a, 2l+b) is phase (a, b) at (k, l): the interleave is one strided copy, in
-    the input's memory format. The phases' first and last row and column are the padding, which
-    the image does not read; they are overwritten with their reflections (a pixel shuffle, a pad
-    and a separate bias add would cost three more passes each way).
+    the input's memory format. The padding is where the image reads no phase (row 0 of phases
+    (0, ·), row P−1 of phases (1, ·), likewise the columns); it is overwritten with its
+    reflection. A pixel shuffle and a pad after it would cost two more passes each way, and an
+    in-place skip add outside an autograd Function a copy of the whole gradient.
     """
 
     @staticmethod
@@ -130,8 +131,9 @@ def upsample_conv3x3(
     kernels = _phase_taps(rows, 4, 1).reshape(4 * out_channels, in_channels, 2, 2)  # phase-major
     per_plane = bias is not None and bias.dim() == 2
     phases = F.conv2d(pad1(x, "replicate"), kernels, None if bias is None or per_plane else bias.repeat(4))
-    to = lambda t: t.to(phases.dtype) if t is not None else None  # noqa: E731
-    return _InterleavePhases.apply(phases, to(bias) if per_plane else None, to(shared))
+    plane_bias = bias.to(phases.dtype) if per_plane else None
+    shared = shared.to(phases.dtype) if shared is not None else None
+    return _InterleavePhases.apply(phases, plane_bias, shared)
 
 
 def upsample(x: torch.Tensor) -> torch.Tensor:
