@@ -1,9 +1,12 @@
 """Image reconstruction terms (L1, SSIM) and the monodepth2-style photometric error."""
 
 import torch
-from kornia.losses import ssim_loss
+import torch.nn.functional as F
+from kornia.filters import get_gaussian_kernel1d
 
 from mononerf.precision import full_precision
+
+SSIM_SIGMA, SSIM_C1, SSIM_C2, SSIM_EPS = 1.5, 0.01**2, 0.03**2, 1e-12  # kornia's, for images in [0, 1]
 
 
 @full_precision
@@ -21,10 +24,32 @@ def l1_map(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return (pred - target).abs().mean(1, keepdim=True)
 
 
+def gaussian_blur(x: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
+    """kornia's ``filter2d_separable(x, kernel, kernel)`` (reflect padding, rows then columns) on
+    a channels-last copy of ``x`` (N, C, H, W), where oneDNN convolves RGB channels as they are."""
+    channels, radius = x.shape[1], kernel.numel() // 2
+    x = F.pad(x.contiguous(memory_format=torch.channels_last), (radius, radius, 0, 0), mode="reflect")
+    x = F.conv2d(x, kernel.view(1, 1, 1, -1).expand(channels, 1, 1, -1), groups=channels)
+    x = F.pad(x, (0, 0, radius, radius), mode="reflect")
+    return F.conv2d(x, kernel.view(1, 1, -1, 1).expand(channels, 1, -1, 1), groups=channels)
+
+
 @full_precision
 def dssim_map(pred: torch.Tensor, target: torch.Tensor, window: int) -> torch.Tensor:
-    """Per-pixel structural dissimilarity ``(1 − SSIM)/2`` averaged over channels, (B,1,H,W) (kornia)."""
-    return ssim_loss(pred, target, window_size=window, reduction="none").mean(1, keepdim=True)
+    """Per-pixel structural dissimilarity ``(1 − SSIM)/2`` averaged over channels, (B,1,H,W).
+
+    kornia's ``ssim_loss`` (Gaussian window of σ 1.5, reflect padding, the same arithmetic; tested
+    equal), with the five local moments filtered in one call, channels-last: where a gradient is
+    recorded kornia filters them one by one in NCHW, which oneDNN first copies into blocks of 8
+    or 16 channels — the loss's filters ran 4× slower on the CPU.
+    """
+    kernel = get_gaussian_kernel1d(window, SSIM_SIGMA, device=pred.device, dtype=pred.dtype)
+    moments = torch.cat([pred, target, pred * pred, target * target, pred * target])
+    mu1, mu2, mean11, mean22, mean12 = gaussian_blur(moments, kernel).split(pred.shape[0])
+    mu1_sq, mu2_sq, mu1_mu2 = mu1**2, mu2**2, mu1 * mu2
+    num = (2.0 * mu1_mu2 + SSIM_C1) * (2.0 * (mean12 - mu1_mu2) + SSIM_C2)
+    den = (mu1_sq + mu2_sq + SSIM_C1) * ((mean11 - mu1_sq) + (mean22 - mu2_sq) + SSIM_C2)
+    return ((1.0 - num / (den + SSIM_EPS)) / 2).clamp(0, 1).mean(1, keepdim=True)
 
 
 @full_precision

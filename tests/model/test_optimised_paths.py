@@ -100,3 +100,20 @@ def test_decoder_matches_reference_values_and_gradients(options):
     expected = torch.autograd.grad(expected_outputs, params, grads_out)
     for g, e in zip(got, expected):
         assert torch.allclose(g, e, atol=1e-9)
+
+
+@pytest.mark.parametrize("window", [3, 7])
+def test_dssim_map_equals_kornia_ssim_loss(window):
+    from kornia.losses import ssim_loss
+
+    from mononerf.losses.photometric import dssim_map
+
+    torch.manual_seed(0)
+    pred, target = (torch.rand(3, 3, 20, 27, dtype=torch.float64, requires_grad=True) for _ in range(2))
+    reference = ssim_loss(pred, target, window_size=window, reduction="none").mean(1, keepdim=True)
+    got = dssim_map(pred, target, window)
+    assert got.shape == (3, 1, 20, 27) and torch.allclose(got, reference, atol=1e-12)
+    grad_out = torch.randn_like(reference)
+    expected = torch.autograd.grad(reference, (pred, target), grad_out)
+    for g, e in zip(torch.autograd.grad(got, (pred, target), grad_out), expected):
+        assert torch.allclose(g, e, atol=1e-12)
