@@ -326,8 +326,10 @@ def matmul_flops_per_s(device: torch.device, dtype: torch.dtype, size: int, repe
     return 2 * size**3 / seconds
 
 
-def matmul_size(args, device: torch.device) -> int:
-    return args.matmul_size or (8192 if device.type == "cuda" else 2048)
+def reference_matmul(args, device: torch.device) -> float:
+    """``matmul_flops_per_s`` in the benchmark's dtype, at ``--matmul-size`` (CPU 2048, GPU 8192)."""
+    dtype = torch.bfloat16 if args.precision == "bf16" else torch.float32
+    return matmul_flops_per_s(device, dtype, args.matmul_size or (8192 if device.type == "cuda" else 2048))
 
 
 def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device) -> dict:
@@ -338,10 +340,9 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
     batch = random_clip(bc, int(cfg.data.clip_length), device)
     step = TrainStep(module, optimizer, batch, args.precision, cfg.trainer.get("gradient_clip_val"))
     reset_peak_memory(device)
-    dtype = torch.bfloat16 if args.precision == "bf16" else torch.float32
-    matmul = [matmul_flops_per_s(device, dtype, matmul_size(args, device))]
+    matmul = [reference_matmul(args, device)]
     times = timed(step, args.steps, args.warmup, device)
-    matmul.append(matmul_flops_per_s(device, dtype, matmul_size(args, device)))
+    matmul.append(reference_matmul(args, device))
     seconds = statistics.median(times)
     result = {
         "step_s": round(seconds, 4),
@@ -651,12 +652,11 @@ def main(argv=None) -> dict:
         limit = int(args.memory_limit_gb * 2**30)
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     device = torch.device(args.device)
-    dtype = torch.bfloat16 if args.precision == "bf16" else torch.float32
     report = {
         "command": " ".join(["python -m mononerf.bench", *(argv if argv is not None else sys.argv[1:])]),
         "machine": machine(device),
         "precision": args.precision,
-        "matmul_flop_per_s": matmul_flops_per_s(device, dtype, matmul_size(args, device)),
+        "matmul_flop_per_s": reference_matmul(args, device),
         "configs": {},
     }
     argv = list(argv if argv is not None else sys.argv[1:])

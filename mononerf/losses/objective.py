@@ -61,11 +61,12 @@ class MonoNeRFObjective:
         images, K = batch["images"], batch["K"]
         s, targets = out["source_index"], out["target_index"]
         source = images[:, s]
-        tgt = images[:, targets].flatten(0, 1)
+        target_images = images[:, targets]  # (B, M, 3, H, W)
+        tgt = target_images.flatten(0, 1)
         terms = {k: source.new_zeros(()) for k in ("l1", "ssim", "smooth", "smooth_mono", "consist", "reproj")}
         total_scale_weight = 0.0
         automask = self.calibration and self.w.automask
-        identity = identity_errors(source, images[:, targets]) if automask else None
+        identity = identity_errors(source, target_images) if automask else None
         for scale, (rs, rt) in enumerate(zip(out["source"], out["target"])):
             sw = self.w.scale_decay**scale
             total_scale_weight += sw
@@ -82,7 +83,7 @@ class MonoNeRFObjective:
                     mono_depth = scale_only_gradient(mono_depth)
                 terms["consist"] += sw * inverse_depth_consistency(mono_depth, rs["depth"])
                 depth_full = 1.0 / resize_like(out["mono_disp"][scale], source.shape[-2:])
-                loss, _ = reprojection(source, images[:, targets], depth_full, out["T_s2t"], K[:, s], identity)
+                loss, _ = reprojection(source, target_images, depth_full, out["T_s2t"], K[:, s], identity)
                 terms["reproj"] += sw * loss
         terms = {k: v / total_scale_weight for k, v in terms.items()}
         terms["total"] = sum(getattr(self.w, k) * terms[k] for k in ("l1", "ssim", "smooth", "smooth_mono", "consist", "reproj"))

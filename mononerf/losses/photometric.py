@@ -1,8 +1,7 @@
 """Image reconstruction terms (L1, SSIM) and the monodepth2-style photometric error."""
 
 import torch
-import torch.nn.functional as F
-from kornia.filters import get_gaussian_kernel1d
+from kornia.filters import filter2d_separable, get_gaussian_kernel1d
 
 from mononerf.precision import full_precision
 
@@ -24,28 +23,20 @@ def l1_map(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return (pred - target).abs().mean(1, keepdim=True)
 
 
-def gaussian_blur(x: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
-    """kornia's ``filter2d_separable(x, kernel, kernel)`` (reflect padding, rows then columns) on
-    a channels-last copy of ``x`` (N, C, H, W), where oneDNN convolves RGB channels as they are."""
-    channels, radius = x.shape[1], kernel.numel() // 2
-    x = F.pad(x.contiguous(memory_format=torch.channels_last), (radius, radius, 0, 0), mode="reflect")
-    x = F.conv2d(x, kernel.view(1, 1, 1, -1).expand(channels, 1, 1, -1), groups=channels)
-    x = F.pad(x, (0, 0, radius, radius), mode="reflect")
-    return F.conv2d(x, kernel.view(1, 1, -1, 1).expand(channels, 1, -1, 1), groups=channels)
-
-
 @full_precision
 def dssim_map(pred: torch.Tensor, target: torch.Tensor, window: int) -> torch.Tensor:
     """Per-pixel structural dissimilarity ``(1 − SSIM)/2`` averaged over channels, (B,1,H,W).
 
     kornia's ``ssim_loss`` (Gaussian window of σ 1.5, reflect padding, the same arithmetic; tested
-    equal), with the five local moments filtered in one call, channels-last: where a gradient is
-    recorded kornia filters them one by one in NCHW, which oneDNN first copies into blocks of 8
-    or 16 channels — the loss's filters ran 4× slower on the CPU.
+    equal), with the five local moments stacked and filtered by one ``filter2d_separable`` call on
+    a channels-last tensor: where a gradient is recorded kornia filters them one by one in NCHW,
+    which oneDNN first copies into blocks of 8 or 16 channels — the loss's filters ran 4× slower
+    on the CPU.
     """
     kernel = get_gaussian_kernel1d(window, SSIM_SIGMA, device=pred.device, dtype=pred.dtype)
     moments = torch.cat([pred, target, pred * pred, target * target, pred * target])
-    mu1, mu2, mean11, mean22, mean12 = gaussian_blur(moments, kernel).split(pred.shape[0])
+    blurred = filter2d_separable(moments.contiguous(memory_format=torch.channels_last), kernel, kernel)
+    mu1, mu2, mean11, mean22, mean12 = blurred.split(pred.shape[0])
     mu1_sq, mu2_sq, mu1_mu2 = mu1**2, mu2**2, mu1 * mu2
     num = (2.0 * mu1_mu2 + SSIM_C1) * (2.0 * (mean12 - mu1_mu2) + SSIM_C2)
     den = (mu1_sq + mu2_sq + SSIM_C1) * ((mean11 - mu1_sq) + (mean22 - mu2_sq) + SSIM_C2)
