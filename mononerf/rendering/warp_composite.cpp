@@ -7,11 +7,13 @@
 // compositing gradient back to front, and scatters the sample gradients into the planes one plane
 // per task (no two tasks write the same plane, so no atomics).
 //
-// Pixels are processed in SIMD vectors (GCC/Clang vector extensions, 64 bytes: 16 floats or 8
-// doubles). Where the compiler targets AVX-512, the bilinear taps of a float vector usually lie in
-// one 32-pixel window of two or three rows (neighbouring target pixels sample neighbouring source
-// pixels): they are read with two loads per row and picked with permutes; otherwise each pair of
-// horizontal neighbours is one element of a 64-bit gather. Without AVX-512 the taps are lane loops.
+// Pixels are processed in SIMD vectors (GCC/Clang vector extensions) of the target's register
+// width: 64 bytes (16 floats or 8 doubles) with AVX-512, 32 bytes otherwise (wider vectors than the
+// registers spill). Where the compiler targets AVX-512, the bilinear taps of a float vector usually
+// lie in one 32-pixel window of two or three rows (neighbouring target pixels sample neighbouring
+// source pixels): they are read with two loads per row and picked with permutes; otherwise each
+// pair of horizontal neighbours is one element of a 64-bit gather. AVX2 does the same for 8 lanes
+// in a 16-pixel window. Without either, the taps are lane loops.
 //
 // Shapes (B batch, D planes, HW target = source pixels, all contiguous):
 //   planes rgb (B, D, 3, H, W) and sigma (B, D, 1, H, W); u, v (B, HW, 2): grid_sample
@@ -31,7 +33,7 @@
 #include <tuple>
 #include <type_traits>
 #include <vector>
-#if defined(__AVX512F__)
+#if defined(__AVX2__)  // also defined where AVX-512 is
 #include <immintrin.h>
 #endif
 
@@ -40,8 +42,13 @@ namespace {
 // A vector of pixels: Simd<scalar_t>::L lanes of scalar_t (V) and of int32 pixel offsets (I).
 template <typename scalar_t>
 struct Simd {
-  static constexpr int L = 64 / sizeof(scalar_t);
-  typedef scalar_t V __attribute__((vector_size(64)));
+#if defined(__AVX512F__)
+  static constexpr int bytes = 64;
+#else
+  static constexpr int bytes = 32;
+#endif
+  static constexpr int L = bytes / sizeof(scalar_t);
+  typedef scalar_t V __attribute__((vector_size(bytes)));
   typedef int32_t I __attribute__((vector_size(4 * L)));
 };
 
@@ -76,9 +83,9 @@ inline Simd<double>::V exp_nonpositive(Simd<double>::V x) {
   return x;
 }
 
-// (base[index], base[index + 1]) per lane: both horizontal neighbours of a tap. With AVX-512, one
-// 64-bit gather per 8 lanes fetches each pair (half the gathered elements of two 32-bit gathers);
-// elsewhere a lane loop.
+// (base[index], base[index + 1]) per lane: both horizontal neighbours of a tap. With AVX-512 or
+// AVX2, one 64-bit gather per 8 or 4 lanes fetches each pair (half the gathered elements of two
+// 32-bit gathers); elsewhere a lane loop.
 inline void gather_pair(const float* base, Simd<float>::I index, Simd<float>::V& first, Simd<float>::V& second) {
 #if defined(__AVX512F__)
   __m512i i;
@@ -89,6 +96,19 @@ inline void gather_pair(const float* base, Simd<float>::I index, Simd<float>::V&
   const __m512 a = _mm512_permutex2var_ps(lo, even, hi), b = _mm512_permutex2var_ps(lo, _mm512_add_epi32(even, _mm512_set1_epi32(1)), hi);
   std::memcpy(&first, &a, sizeof first);
   std::memcpy(&second, &b, sizeof second);
+#elif defined(__AVX2__)
+  __m256i i;
+  std::memcpy(&i, &index, sizeof i);
+  const long long* pairs = reinterpret_cast<const long long*>(base);
+  const __m256 lo = _mm256_castsi256_ps(_mm256_i32gather_epi64(pairs, _mm256_castsi256_si128(i), sizeof(float)));
+  const __m256 hi = _mm256_castsi256_ps(_mm256_i32gather_epi64(pairs, _mm256_extracti128_si256(i, 1), sizeof(float)));
+  // the even / odd floats come as lanes (0 1 4 5 | 2 3 6 7); a 64-bit permute puts them in order
+  const __m256d a = _mm256_castps_pd(_mm256_shuffle_ps(lo, hi, _MM_SHUFFLE(2, 0, 2, 0)));
+  const __m256d b = _mm256_castps_pd(_mm256_shuffle_ps(lo, hi, _MM_SHUFFLE(3, 1, 3, 1)));
+  const __m256 f = _mm256_castpd_ps(_mm256_permute4x64_pd(a, _MM_SHUFFLE(3, 1, 2, 0)));
+  const __m256 s = _mm256_castpd_ps(_mm256_permute4x64_pd(b, _MM_SHUFFLE(3, 1, 2, 0)));
+  std::memcpy(&first, &f, sizeof first);
+  std::memcpy(&second, &s, sizeof second);
 #else
   for (int l = 0; l < Simd<float>::L; ++l) {
     first[l] = base[index[l]];
@@ -116,8 +136,8 @@ struct Taps {
   V wx, wy;  // fractional parts
   V mx, my;  // d(pixel coordinate)/d(grid coordinate); 0 where the border clips
   I x0, y0;  // upper-left neighbour
-  // The window (float with AVX-512, place_window): every tap of the vector lies in columns
-  // x_w … x_w+31 of rows y_w … y_w+2, so two loads per row and a permute replace each gather.
+  // The window (float with AVX-512 or AVX2, place_window): every tap of the vector lies in columns
+  // x_w … x_w+2L−1 of rows y_w … y_w+2, so two loads per row and a permute replace each gather.
   bool windowed = false, three_rows = false;
   I column, lower;  // x0 − x_w; y0 − y_w (0 or 1)
   int32_t window;   // offset of (x_w, y_w)
@@ -160,6 +180,23 @@ struct Taps {
       three_rows = _mm512_test_epi32_mask(r, r) != 0;
       window = yw * W + xw;
     }
+#elif defined(__AVX2__)
+    if constexpr (std::is_same_v<scalar_t, float>) {
+      constexpr int L = Simd<float>::L;
+      if (W < 16) return;
+      const int32_t xw = std::min({x0[0], x0[L - 1], W - 16}), yw = std::min(y0[0], y0[L - 1]);
+      column = x0 - xw;
+      lower = y0 - yw;
+      __m256i c, r;
+      std::memcpy(&c, &column, sizeof c);
+      std::memcpy(&r, &lower, sizeof r);
+      // 0 ≤ c ≤ 14 and 0 ≤ r ≤ 1 as unsigned comparisons: min(c, 14) == c
+      const __m256i inside = _mm256_and_si256(_mm256_cmpeq_epi32(_mm256_min_epu32(c, _mm256_set1_epi32(14)), c),
+                                              _mm256_cmpeq_epi32(_mm256_min_epu32(r, _mm256_set1_epi32(1)), r));
+      windowed = _mm256_movemask_epi8(inside) == -1;
+      three_rows = !_mm256_testz_si256(r, r);
+      window = yw * W + xw;
+    }
 #endif
   }
 
@@ -168,7 +205,7 @@ struct Taps {
   // the three rows a vector can touch are prefetched 96 pixels (6 vectors) ahead; a prefetch
   // never faults, also past the end of the plane.
   inline void neighbours(const scalar_t* plane, V& a00, V& a01, V& a10, V& a11) const {
-#if defined(__AVX512F__)
+#if defined(__AVX2__)
     const char* ahead = reinterpret_cast<const char*>(plane) + sizeof(scalar_t) * (int64_t(o00[0]) + 96);
     _mm_prefetch(ahead, _MM_HINT_T0);
     _mm_prefetch(ahead + sizeof(scalar_t) * W, _MM_HINT_T0);
@@ -202,6 +239,34 @@ struct Taps {
       t1 = _mm512_mask_mov_ps(t1, down, b1);
       b0 = _mm512_mask_blend_ps(down, b0, _mm512_permutex2var_ps(r2a, left, r2b));
       b1 = _mm512_mask_blend_ps(down, b1, _mm512_permutex2var_ps(r2a, right, r2b));
+    }
+    std::memcpy(&a00, &t0, sizeof a00);
+    std::memcpy(&a01, &t1, sizeof a01);
+    std::memcpy(&a10, &b0, sizeof a10);
+    std::memcpy(&a11, &b1, sizeof a11);
+  }
+#elif defined(__AVX2__)
+  // (a ‖ b)[index] for indices 0 … 15: both 8-wide permutes, then index bit 3 picks one.
+  static inline __m256 pick(__m256 a, __m256 b, __m256i index) {
+    return _mm256_blendv_ps(_mm256_permutevar8x32_ps(a, index), _mm256_permutevar8x32_ps(b, index),
+                            _mm256_castsi256_ps(_mm256_slli_epi32(index, 28)));
+  }
+  inline void window_neighbours(const float* plane, V& a00, V& a01, V& a10, V& a11) const {
+    __m256i left, lane_rows;
+    std::memcpy(&left, &column, sizeof left);
+    std::memcpy(&lane_rows, &lower, sizeof lane_rows);
+    const __m256i right = _mm256_add_epi32(left, _mm256_set1_epi32(1));
+    const float* row = plane + window;
+    const __m256 r0a = _mm256_loadu_ps(row), r0b = _mm256_loadu_ps(row + 8);
+    const __m256 r1a = _mm256_loadu_ps(row + W), r1b = _mm256_loadu_ps(row + W + 8);
+    __m256 t0 = pick(r0a, r0b, left), t1 = pick(r0a, r0b, right), b0 = pick(r1a, r1b, left), b1 = pick(r1a, r1b, right);
+    if (three_rows) {  // lanes one row down take rows 1 and 2 of the window
+      const __m256 down = _mm256_castsi256_ps(_mm256_cmpgt_epi32(lane_rows, _mm256_setzero_si256()));
+      const __m256 r2a = _mm256_loadu_ps(row + 2 * W), r2b = _mm256_loadu_ps(row + 2 * W + 8);
+      t0 = _mm256_blendv_ps(t0, b0, down);
+      t1 = _mm256_blendv_ps(t1, b1, down);
+      b0 = _mm256_blendv_ps(b0, pick(r2a, r2b, left), down);
+      b1 = _mm256_blendv_ps(b1, pick(r2a, r2b, right), down);
     }
     std::memcpy(&a00, &t0, sizeof a00);
     std::memcpy(&a01, &t1, sizeof a01);
@@ -253,7 +318,7 @@ struct Taps {
 template <typename scalar_t>
 struct Deinterleave {
   typedef typename std::conditional<sizeof(scalar_t) == 4, int32_t, int64_t>::type index_t;
-  typedef index_t M __attribute__((vector_size(64)));
+  typedef index_t M __attribute__((vector_size(Simd<scalar_t>::bytes)));
   static M index(int offset) {
     M m;
     for (int l = 0; l < Simd<scalar_t>::L; ++l) m[l] = 2 * l + offset;
@@ -292,6 +357,15 @@ inline void store_streaming(scalar_t* x, typename Simd<scalar_t>::V value, int n
       __m512 v;
       std::memcpy(&v, &value, sizeof v);
       _mm512_stream_ps(x, v);
+      return;
+    }
+  }
+#elif defined(__AVX2__)
+  if constexpr (std::is_same_v<scalar_t, float>) {
+    if (n == Simd<float>::L && reinterpret_cast<uintptr_t>(x) % 32 == 0) {
+      __m256 v;
+      std::memcpy(&v, &value, sizeof v);
+      _mm256_stream_ps(x, v);
       return;
     }
   }
@@ -508,7 +582,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
       store(gr.v + (b * HW + p0) * 2, gvx, n, 2, 0);
       store(gr.v + (b * HW + p0) * 2, gvy, n, 2, 1);
     }
-#if defined(__AVX512F__)
+#if defined(__AVX2__)
     _mm_sfence();  // the streaming stores are visible to the scatter pass's threads
 #endif
   });

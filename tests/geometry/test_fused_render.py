@@ -21,18 +21,19 @@ if not fused.available():
     pytest.skip("the fused CPU renderer could not be built here (no C++ compiler or ninja)", allow_module_level=True)
 
 
-def _scene(dtype, B=2, D=5, H=13, W=17):
+def _scene(dtype, B=2, D=5, H=13, W=15):
     """Random planes, and a pose per item that moves some samples past the source border.
 
-    13×17: H·W = 221 is not a multiple of the kernel's 8 or 16 lanes, and every row is narrower
-    than its 32-pixel window (all taps gathered). 24×70: most vectors read their taps through the
-    window, on two or three rows; vectors across a row end or past the border are gathered.
+    13×15: H·W = 195 is not a multiple of the kernel's 4, 8 or 16 lanes, and every row is narrower
+    than its 16- or 32-pixel window (AVX2 or AVX-512: all taps gathered). 24×70: most vectors read
+    their taps through the window, on two or three rows; vectors across a row end or past the
+    border are gathered.
     """
     torch.manual_seed(0)
     rgb = torch.rand(B, D, 3, H, W, dtype=dtype, requires_grad=True)
     sigma = (torch.rand(B, D, 1, H, W, dtype=dtype) * 4).requires_grad_()
     disparity = torch.linspace(2.0, 0.1, D, dtype=dtype)[None].repeat(B, 1)
-    f = 16.0 * W / 17  # the same field of view at both sizes
+    f = 14.0 * W / 15  # the same field of view at both sizes
     K = torch.tensor([[f, 0, W / 2], [0, f, H / 2], [0, 0, 1]], dtype=dtype)[None].repeat(B, 1, 1)
     return rgb, sigma, disparity, K
 
@@ -49,7 +50,7 @@ def _poses(twist: torch.Tensor) -> torch.Tensor:
     return torch.stack(poses)
 
 
-@pytest.mark.parametrize("size", [(13, 17), (24, 70)])
+@pytest.mark.parametrize("size", [(13, 15), (24, 70)])
 @pytest.mark.parametrize("dtype, atol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
 def test_fused_render_and_gradients_match_the_pytorch_path(dtype, atol, size):
     rgb, sigma, disparity, K = _scene(dtype, H=size[0], W=size[1])
