@@ -43,6 +43,7 @@ from mononerf.config import module_kwargs
 from mononerf.geometry.planes import plane_disparities
 from mononerf.rendering.fused import available as fused_renderer_available
 from mononerf.rendering.mpi import MPI, render_target
+from mononerf.precision import warn_if_bf16_is_emulated
 from mononerf.lit.module import MonoNeRFModule
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -624,6 +625,7 @@ def run_config(bc: BenchConfig, args, device: torch.device) -> dict:
     """All requested parts for one config; an out-of-memory error is reported, not raised."""
     cfg = compose_config(bc, args.override)
     parts = set(args.parts.split(","))
+    warn_if_bf16_is_emulated(args.precision, device.type == "cpu")
     result = {}
     try:
         if "train" in parts:

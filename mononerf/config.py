@@ -6,9 +6,11 @@ before any data is read or any network is built.
 
 from pathlib import Path
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from mononerf.lit.module import MonoNeRFModule
+from mononerf.precision import warn_if_bf16_is_emulated
 
 BACKBONE_STRIDE = 32
 
@@ -46,9 +48,14 @@ def validate_data(data: DictConfig):
 
 
 def validate(cfg: DictConfig):
-    """Validate the parts of a train/eval config that would otherwise fail late or silently."""
+    """Validate the parts of a train/eval config that would otherwise fail late or silently (and warn
+    when bf16 would be emulated on this CPU)."""
     validate_model(cfg.model)
     validate_data(cfg.data)
+    if cfg.get("trainer") is not None:
+        accelerator = str(cfg.trainer.get("accelerator", "auto"))
+        on_cpu = accelerator == "cpu" or (accelerator == "auto" and not torch.cuda.is_available())
+        warn_if_bf16_is_emulated(cfg.trainer.get("precision", "32"), on_cpu)
 
 
 def module_kwargs(cfg: DictConfig) -> dict:

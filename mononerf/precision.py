@@ -2,10 +2,33 @@
 
 import dataclasses
 import functools
+import logging
 
 import torch
 
+log = logging.getLogger(__name__)
 HALF = (torch.float16, torch.bfloat16)
+
+
+def cpu_runs_bf16_natively() -> bool:
+    """Whether oneDNN has bf16 instructions on this CPU (AVX512-BF16 or AMX); elsewhere it emulates them."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):  # a build without oneDNN
+        return False
+
+
+def warn_if_bf16_is_emulated(precision: str, on_cpu: bool) -> bool:
+    """Log a warning when bf16 autocast (``precision`` as Lightning's, e.g. ``bf16-mixed``) would run on
+    a CPU without bf16 instructions; True if it warned."""
+    if "bf16" not in str(precision) or not on_cpu or cpu_runs_bf16_natively():
+        return False
+    log.warning(
+        "precision=%s on a CPU without bf16 instructions (AVX512-BF16 / AMX): oneDNN emulates them, "
+        "many times slower than float32 (docs/benchmarks.md); use precision=32 on this machine",
+        precision,
+    )
+    return True
 
 
 def to_float32(value):

@@ -41,3 +41,13 @@ def test_missing_data_root(tmp_path):
 
 def test_defaults_pass(tmp_path):
     validate(train_config(tmp_path))
+
+
+@pytest.mark.parametrize("native, warns", [(False, True), (True, False)])
+def test_bf16_on_a_cpu_without_bf16_instructions_warns(tmp_path, monkeypatch, caplog, native, warns):
+    monkeypatch.setattr("mononerf.precision.cpu_runs_bf16_natively", lambda: native)
+    validate(train_config(tmp_path, "trainer.accelerator=cpu", "trainer.precision=bf16-mixed"))
+    assert any("without bf16 instructions" in r.getMessage() for r in caplog.records) == warns
+    caplog.clear()
+    validate(train_config(tmp_path, "trainer.accelerator=cpu"))  # float32: never
+    assert not any("bf16" in r.getMessage() for r in caplog.records)
