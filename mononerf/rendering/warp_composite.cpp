@@ -202,7 +202,7 @@ struct Taps {
 
   // The four neighbours of each lane's tap in one channel plane. The tasks walk every channel
   // plane of every plane at once (hundreds of streams, too many for the hardware prefetcher), so
-  // the three rows a vector can touch are prefetched 96 pixels (6 vectors) ahead; a prefetch
+  // the three rows a vector can touch are prefetched 96 pixels (6 or 12 vectors) ahead; a prefetch
   // never faults, also past the end of the plane.
   inline void neighbours(const scalar_t* plane, V& a00, V& a01, V& a10, V& a11) const {
 #if defined(__AVX2__)
