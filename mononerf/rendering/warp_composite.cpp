@@ -164,41 +164,48 @@ struct Taps {
   // target row, a homography being projective), so the window is placed from the first and last
   // lanes and then checked on all of them; where it does not hold, the taps are gathered.
   inline void place_window() {
-#if defined(__AVX512F__)
+#if defined(__AVX2__)
     if constexpr (std::is_same_v<scalar_t, float>) {
-      constexpr int L = Simd<float>::L;
-      if (W < 32) return;
-      const int32_t xw = std::min({x0[0], x0[L - 1], W - 32}), yw = std::min(y0[0], y0[L - 1]);
+      constexpr int L = Simd<float>::L, span = 2 * L;  // window columns: 32 with AVX-512, 16 with AVX2
+      if (W < span) return;
+      const int32_t xw = std::min({x0[0], x0[L - 1], W - span}), yw = std::min(y0[0], y0[L - 1]);
       column = x0 - xw;
       lower = y0 - yw;
-      __m512i c, r;
-      std::memcpy(&c, &column, sizeof c);
-      std::memcpy(&r, &lower, sizeof r);
-      const __mmask16 inside =
-          _mm512_cmple_epu32_mask(c, _mm512_set1_epi32(30)) & _mm512_cmple_epu32_mask(r, _mm512_set1_epi32(1));
-      windowed = inside == 0xFFFF;
-      three_rows = _mm512_test_epi32_mask(r, r) != 0;
-      window = yw * W + xw;
-    }
-#elif defined(__AVX2__)
-    if constexpr (std::is_same_v<scalar_t, float>) {
-      constexpr int L = Simd<float>::L;
-      if (W < 16) return;
-      const int32_t xw = std::min({x0[0], x0[L - 1], W - 16}), yw = std::min(y0[0], y0[L - 1]);
-      column = x0 - xw;
-      lower = y0 - yw;
-      __m256i c, r;
-      std::memcpy(&c, &column, sizeof c);
-      std::memcpy(&r, &lower, sizeof r);
-      // 0 ≤ c ≤ 14 and 0 ≤ r ≤ 1 as unsigned comparisons: min(c, 14) == c
-      const __m256i inside = _mm256_and_si256(_mm256_cmpeq_epi32(_mm256_min_epu32(c, _mm256_set1_epi32(14)), c),
-                                              _mm256_cmpeq_epi32(_mm256_min_epu32(r, _mm256_set1_epi32(1)), r));
-      windowed = _mm256_movemask_epi8(inside) == -1;
-      three_rows = !_mm256_testz_si256(r, r);
+      windowed = inside_window(column, lower, span - 2);
+      three_rows = any_lane(lower);
       window = yw * W + xw;
     }
 #endif
   }
+
+#if defined(__AVX512F__)
+  // Every lane has 0 ≤ column ≤ last and 0 ≤ lower ≤ 1 (unsigned comparisons); any lane nonzero.
+  static inline bool inside_window(I column, I lower, int32_t last) {
+    __m512i c, r;
+    std::memcpy(&c, &column, sizeof c);
+    std::memcpy(&r, &lower, sizeof r);
+    return (_mm512_cmple_epu32_mask(c, _mm512_set1_epi32(last)) & _mm512_cmple_epu32_mask(r, _mm512_set1_epi32(1))) == 0xFFFF;
+  }
+  static inline bool any_lane(I x) {
+    __m512i v;
+    std::memcpy(&v, &x, sizeof v);
+    return _mm512_test_epi32_mask(v, v) != 0;
+  }
+#elif defined(__AVX2__)
+  static inline bool inside_window(I column, I lower, int32_t last) {  // unsigned x ≤ m ⇔ min(x, m) == x
+    __m256i c, r;
+    std::memcpy(&c, &column, sizeof c);
+    std::memcpy(&r, &lower, sizeof r);
+    const __m256i ok = _mm256_and_si256(_mm256_cmpeq_epi32(_mm256_min_epu32(c, _mm256_set1_epi32(last)), c),
+                                        _mm256_cmpeq_epi32(_mm256_min_epu32(r, _mm256_set1_epi32(1)), r));
+    return _mm256_movemask_epi8(ok) == -1;
+  }
+  static inline bool any_lane(I x) {
+    __m256i v;
+    std::memcpy(&v, &x, sizeof v);
+    return !_mm256_testz_si256(v, v);
+  }
+#endif
 
   // The four neighbours of each lane's tap in one channel plane. The tasks walk every channel
   // plane of every plane at once (hundreds of streams, too many for the hardware prefetcher), so
