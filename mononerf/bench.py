@@ -405,7 +405,8 @@ def bench_bf16_deviation(cfg: DictConfig, bc: BenchConfig, device: torch.device)
 
 # -- inference -------------------------------------------------------------------------------------
 def bench_inference(cfg: DictConfig, bc: BenchConfig, args, device: torch.device) -> dict:
-    """Single-image latencies in evaluation mode: depth, MPI build, novel view from a cached MPI."""
+    """Single-image latencies in evaluation mode: depth, MPI build, its copy for viewing
+    (``MPI.for_viewing``), novel view from that cached MPI."""
     torch.manual_seed(0)
     module, _ = build(cfg, device)
     net = module.model.eval()
@@ -417,12 +418,15 @@ def bench_inference(cfg: DictConfig, bc: BenchConfig, args, device: torch.device
     with torch.inference_mode(), autocast(device, args.precision):
         depth = timed(lambda: net.predict_depth(image), repeats, 1, device)
         build_mpi = timed(lambda: net.build_mpi(image), repeats, 1, device)
-        mpi = net.build_mpi(image)
+        built = net.build_mpi(image)
+        for_viewing = timed(built.for_viewing, repeats, 1, device)  # the pixel-major copy, where it pays
+        mpi = built.for_viewing()
         render = timed(lambda: net.render(mpi, K, K, T), 3 * repeats, 2, device)
     view_s = statistics.median(render)
     return {
         "depth_ms": round(1e3 * statistics.median(depth), 2),
         "mpi_build_ms": round(1e3 * statistics.median(build_mpi), 2),
+        "mpi_for_viewing_ms": round(1e3 * statistics.median(for_viewing), 2),
         "render_ms": round(1e3 * view_s, 2),
         "views_per_s": round(1.0 / view_s, 2),
     }

@@ -67,7 +67,7 @@ def render_views(
     model, mpi: MPI, K: torch.Tensor, T_s2t: torch.Tensor, batch_size: int, track: Track = no_bar
 ) -> torch.Tensor:
     """(M, 3, H, W) renders of a one-image MPI into the cameras ``T_s2t`` (M, 4, 4)."""
-    device, out = device_of(model), []
+    device, out, mpi = device_of(model), [], mpi.for_viewing()
     parts = batches(len(T_s2t), batch_size)
     for part in track(parts, "novel views", len(parts)):
         T = T_s2t[part].to(device=device, dtype=torch.float32)

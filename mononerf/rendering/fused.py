@@ -9,8 +9,9 @@ own backward, and checked against the PyTorch path in tests/geometry/test_fused_
 The extension is compiled with the C++ compiler and ninja on first use (about a minute; cached in
 torch's extension folder under a name that includes a hash of the CPU model and its instruction
 set, since it is built for the CPU it runs on: nodes of a cluster sharing one home directory each
-get their own build). ``available()`` is False (and the renderer uses the PyTorch path, with one
-warning) when it cannot be built or when ``MONONERF_FUSED_RENDER=0``.
+get their own build). Without autograd it also renders planes stored pixel-major, (B, D, H, W, 4)
+RGBσ per pixel (``forward_pixel_major``). ``available()`` is False (and the renderer uses the
+PyTorch path, with one warning) when it cannot be built or when ``MONONERF_FUSED_RENDER=0``.
 """
 
 import hashlib
@@ -60,6 +61,13 @@ def available() -> bool:
     return True
 
 
+def pixel_major_is_vectorised() -> bool:
+    """Whether the kernel renders pixel-major planes (``MPI.to_pixel_major``) with SIMD: built for
+    AVX2 without AVX-512, where a view renders about 25% faster than from planar planes. Elsewhere
+    that layout is rendered by a lane loop, slower than the planar path."""
+    return available() and bool(torch.ops.mononerf_render.pixel_major_vectorised())
+
+
 def usable(planes: torch.Tensor) -> bool:
     """Whether the fused kernel can render these (B, D, C, H, W) planes: CPU, float32/float64, H, W ≥ 2, built."""
     return (
@@ -71,18 +79,21 @@ def usable(planes: torch.Tensor) -> bool:
 
 
 class WarpComposite(torch.autograd.Function):
-    """(image (B,3,HW), depth (B,HW), opacity (B,HW)) of the separable render of planes rgb
-    (B,D,3,H,W) and sigma (B,D,1,H,W); see warp_composite.cpp."""
+    """(image (B,3,HW), depth, opacity and the count of planes sampled inside the source image
+    (B,HW)) of the separable render of planes rgb (B,D,3,H,W) and sigma (B,D,1,H,W); see
+    warp_composite.cpp."""
 
     @staticmethod
     def forward(ctx, rgb, sigma, u, v, disparity, gaps, scale, numer, denom, constants):
         inputs = [t.contiguous() for t in (rgb, sigma, u, v, disparity, gaps, scale, numer, denom)]
         ctx.save_for_backward(*inputs)
         ctx.constants = constants
-        return torch.ops.mononerf_render.forward(*inputs, *constants)
+        image, depth, opacity, valid = torch.ops.mononerf_render.forward(*inputs, *constants)
+        ctx.mark_non_differentiable(valid)
+        return image, depth, opacity, valid
 
     @staticmethod
-    def backward(ctx, g_image, g_depth, g_opacity):
+    def backward(ctx, g_image, g_depth, g_opacity, _):
         grads = [g.contiguous() for g in (g_image, g_depth, g_opacity)]  # unused outputs come as zeros
         g_rgb, g_sigma, g_u, g_v, g_gaps, g_scale, g_numer, g_denom = torch.ops.mononerf_render.backward(
             *ctx.saved_tensors, *grads, *ctx.constants

@@ -14,14 +14,16 @@ is applied once to the running sums instead of forming ``z`` and ``δ`` for ever
 (``composite_separable``); otherwise ``composite`` takes the general per-sample form. On the CPU
 the separable case runs warp and compositing as one fused kernel with its own backward pass
 (``warp_composite_fused``, rendering/fused.py), which never stores the warped planes. The
-validity mask is solved per pixel as an interval of plane disparities (``count_valid_planes``).
+validity mask is solved per pixel as an interval of plane disparities (``count_valid_planes``;
+the fused kernel counts the planes it samples inside the source image instead).
 Without autograd (viewing, evaluation) the compositing runs in place, and on the PyTorch path an
-``MPI`` keeps its RGBA planes for the next view (the fused kernel reads ``rgb`` and ``sigma``).
+``MPI`` keeps its RGBA planes for the next view (the fused kernel reads ``rgb`` and ``sigma``, or
+the pixel-major copy that ``MPI.for_viewing`` makes for an MPI rendered into many views).
 Every path is checked against a per-plane reference in tests/geometry/test_rendering.py, and the
 fused kernel against the PyTorch path in tests/geometry/test_fused_render.py.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import torch
@@ -30,7 +32,7 @@ import torch.nn.functional as F
 from mononerf.geometry.homography import plane_homography_parts, target_ray_plane_factors
 from mononerf.geometry.intrinsics import grid_sample_normalisation, invert_intrinsics, pixel_grid
 from mononerf.precision import full_precision
-from mononerf.rendering.fused import WarpComposite, usable as usable_fused
+from mononerf.rendering import fused as fused_cpu
 
 LAST_DELTA = 1e3  # distance assigned to the farthest plane, so its sample is opaque
 EPS = 1e-6
@@ -42,11 +44,42 @@ class MPI:
     """A multiplane image in the source camera.
 
     rgb: (B, D, 3, H, W) in [0, 1]; sigma: (B, D, 1, H, W) ≥ 0; disparity: (B, D) descending.
+    pixel_major: None, or (B, D, H, W, 4) RGBσ per pixel with ``rgb`` and ``sigma`` views of it
+    (``to_pixel_major``).
     """
 
     rgb: torch.Tensor
     sigma: torch.Tensor
     disparity: torch.Tensor
+    pixel_major: torch.Tensor | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_pixel_major(cls, planes: torch.Tensor, disparity: torch.Tensor) -> "MPI":
+        """The MPI of pixel-major planes (B, D, H, W, 4) of RGBσ, its ``rgb`` and ``sigma`` views of them."""
+        return cls(
+            rgb=planes[..., :3].permute(0, 1, 4, 2, 3),
+            sigma=planes[..., 3:].permute(0, 1, 4, 2, 3),
+            disparity=disparity,
+            pixel_major=planes,
+        )
+
+    def to_pixel_major(self) -> "MPI":
+        """This MPI with its planes copied into one pixel-major tensor, the layout the fused CPU
+        kernel renders fastest without autograd (``fused_cpu.pixel_major_is_vectorised``); the copy
+        costs about one view's render."""
+        if self.pixel_major is not None:
+            return self
+        B, D, _, height, width = self.rgb.shape
+        planes = torch.empty(B, D, height, width, 4, device=self.rgb.device, dtype=self.rgb.dtype)
+        planes[..., :3] = self.rgb.permute(0, 1, 3, 4, 2)
+        planes[..., 3] = self.sigma[:, :, 0]
+        return MPI.from_pixel_major(planes, self.disparity)
+
+    def for_viewing(self) -> "MPI":
+        """The MPI to keep for rendering many views without autograd: pixel-major where the fused
+        kernel renders that layout faster, else this MPI."""
+        use = not torch.is_grad_enabled() and fused_cpu.usable(self.rgb) and fused_cpu.pixel_major_is_vectorised()
+        return self.to_pixel_major() if use else self
 
     @property
     def size(self) -> tuple[int, int]:
@@ -54,6 +87,8 @@ class MPI:
 
     def repeat_interleave(self, repeats: int) -> "MPI":
         """Each item ``repeats`` times in a row (batch B → B·repeats), e.g. once per target view."""
+        if self.pixel_major is not None:
+            return MPI.from_pixel_major(self.pixel_major.repeat_interleave(repeats, 0), self.disparity.repeat_interleave(repeats, 0))
         return MPI(
             rgb=self.rgb.repeat_interleave(repeats, 0),
             sigma=self.sigma.repeat_interleave(repeats, 0),
@@ -162,27 +197,29 @@ def composite_separable(
 
 
 def warp_composite_fused(
-    rgb: torch.Tensor, sigma: torch.Tensor, u: torch.Tensor, v: torch.Tensor, disparity: torch.Tensor,
-    numer: torch.Tensor, denom: torch.Tensor, ray_norm: torch.Tensor,
+    mpi: MPI, u: torch.Tensor, v: torch.Tensor, numer: torch.Tensor, denom: torch.Tensor, ray_norm: torch.Tensor
 ) -> dict:
     """Warp (grid ``u + d·v``) and ``composite_separable`` in one pass of the fused CPU kernel.
 
     Args:
-        rgb: (B, D, 3, H, W); sigma: (B, D, 1, H, W); u, v: (B, HW, 2); disparity, numer: (B, D);
-        denom, ray_norm: (B, HW).
+        mpi: planes (B, D, ·, H, W); u, v: (B, HW, 2); numer: (B, D); denom, ray_norm: (B, HW).
+        Pixel-major planes (``MPI.to_pixel_major``) are read as they are when nothing needs a gradient.
     Returns:
-        ``rgb`` (B,3,H,W), ``depth`` and ``opacity`` (B,1,H,W), equal to the PyTorch path up to rounding.
+        ``rgb`` (B,3,H,W), ``depth`` and ``opacity`` (B,1,H,W), equal to the PyTorch path up to
+        rounding, and ``valid_planes`` (B,1,H,W): how many planes are sampled inside the source image
+        (``count_valid_planes``; here every plane is in front of the target camera).
     """
-    B, _, _, height, width = rgb.shape
+    B, _, _, height, width = mpi.rgb.shape
     gaps = F.pad((numer[:, 1:] - numer[:, :-1]).abs(), (0, 1))  # the last entry is unused
-    image, depth, opacity = WarpComposite.apply(
-        rgb, sigma, u, v, disparity, gaps, ray_norm / denom, numer, denom, (LAST_DELTA, LOG_T_MIN, EPS)
-    )
-    return {
-        "rgb": image.view(B, 3, height, width),
-        "depth": depth.view(B, 1, height, width),
-        "opacity": opacity.view(B, 1, height, width),
-    }
+    rays = [t.contiguous() for t in (u, v, mpi.disparity, gaps, ray_norm / denom, numer, denom)]
+    constants = (LAST_DELTA, LOG_T_MIN, EPS)
+    inputs = (mpi.rgb, mpi.sigma, u, v, ray_norm)
+    if mpi.pixel_major is not None and not (torch.is_grad_enabled() and any(t.requires_grad for t in inputs)):
+        outputs = torch.ops.mononerf_render.forward_pixel_major(mpi.pixel_major.contiguous(), *rays, *constants)
+    else:
+        outputs = fused_cpu.WarpComposite.apply(mpi.rgb, mpi.sigma, *rays, constants)
+    image, depth, opacity, valid_planes = (t.view(B, -1, height, width) for t in outputs)
+    return {"rgb": image, "depth": depth, "opacity": opacity, "valid_planes": valid_planes}
 
 
 def source_transmittance(mpi: MPI) -> torch.Tensor:
@@ -243,8 +280,8 @@ def render_target(
     u, v = ((to_grid @ M @ rays).transpose(1, 2) for M in (P, Q))  # (B, HW, 2)
 
     separable = bool((numer.amin(1) > EPS * denom.amax(1)).all() and (denom > 0).all())  # every z ≥ EPS
-    if separable and fused and not mpi.disparity.requires_grad and usable_fused(mpi.rgb):
-        out = warp_composite_fused(mpi.rgb, mpi.sigma, u, v, mpi.disparity, numer, denom, ray_norm)
+    if separable and fused and not mpi.disparity.requires_grad and fused_cpu.usable(mpi.rgb):
+        out = warp_composite_fused(mpi, u, v, numer, denom, ray_norm)
     else:
         grid = torch.addcmul(u[:, None], mpi.disparity[:, :, None, None], v[:, None])  # (B, D, HW, 2)
         warped = F.grid_sample(
@@ -260,7 +297,10 @@ def render_target(
             z = (numer[:, :, None] / denom[:, None, :]).view(B, D, 1, height, width)
             sigma = warped[:, :, 3:] * (z > 0)  # planes behind the target camera contribute nothing
             out = composite(warped[:, :, :3], sigma, z.clamp_min(EPS), ray_norm.view(B, 1, 1, height, width))
-    valid_planes = count_valid_planes(u, v, mpi.disparity, numer, denom, (height, width)).view(B, 1, height, width)
+    if "valid_planes" in out:  # counted by the fused kernel
+        valid_planes = out.pop("valid_planes")
+    else:
+        valid_planes = count_valid_planes(u, v, mpi.disparity, numer, denom, (height, width)).view(B, 1, height, width)
     out["mask"] = (valid_planes >= min_valid_planes).to(out["rgb"].dtype)
     return out
 

@@ -15,6 +15,12 @@
 // pair of horizontal neighbours is one element of a 64-bit gather. AVX2 does the same for 8 lanes
 // in a 16-pixel window. Without either, the taps are lane loops.
 //
+// The forward pass also reads planes stored pixel-major, (B, D, H, W, 4) RGBσ per pixel
+// (``forward_pixel_major``, for an MPI rendered into many views): both horizontal neighbours of a tap
+// are then 8 consecutive values, one load per lane and row, and 8 lanes are transposed into channels.
+// It is vectorised for AVX2 without AVX-512 (where it renders about 25% faster than the planar
+// window) and a lane loop elsewhere (``pixel_major_vectorised``).
+//
 // Shapes (B batch, D planes, HW target = source pixels, all contiguous):
 //   planes rgb (B, D, 3, H, W) and sigma (B, D, 1, H, W); u, v (B, HW, 2): grid_sample
 //   coordinates u + d v of plane disparity d; disparity, numer (B, D); gaps (B, D):
@@ -23,6 +29,9 @@
 // Per sample: tau_i = sigma_i * gaps_i * scale_p (i < D-1), sigma_{D-1} * last_delta;
 //   T_i = exp(max(-sum_{j<i} tau_j, log_t_min)); w_i = T_i - T_{i+1};
 //   rgb = sum w_i c_i, opacity = 1 - T_D, depth = (sum w_i numer_i) / denom / max(opacity, eps).
+// The forward pass also counts the planes whose sample lies inside the source image (pixel
+// coordinates in (-1, W) x (-1, H)): every plane is in front of the target camera where this kernel
+// applies, so that is the count of valid planes (``count_valid_planes`` in mpi.py).
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 #include <torch/library.h>
@@ -135,6 +144,7 @@ struct Taps {
   int32_t W;
   V wx, wy;  // fractional parts
   V mx, my;  // d(pixel coordinate)/d(grid coordinate); 0 where the border clips
+  V inside;  // 1 where the sample lies inside the source image (pixel coordinates in (−1, W) x (−1, H)), else 0
   I x0, y0;  // upper-left neighbour
   // The window (float with AVX-512 or AVX2, place_window): every tap of the vector lies in columns
   // x_w … x_w+2L−1 of rows y_w … y_w+2, so two loads per row and a permute replace each gather.
@@ -147,6 +157,7 @@ struct Taps {
     const V zero{}, xmax = splat<V>(W - 1), ymax = splat<V>(H - 1);
     V ix = ((ux + d * vx + 1) * scalar_t(W) - 1) / 2, iy = ((uy + d * vy + 1) * scalar_t(H) - 1) / 2;
     mx = (ix > zero) & (ix < xmax) ? splat<V>(scalar_t(W) / 2) : zero;
+    inside = (ix > -1) & (ix < scalar_t(W)) & (iy > -1) & (iy < scalar_t(H)) ? splat<V>(1) : zero;
     my = (iy > zero) & (iy < ymax) ? splat<V>(scalar_t(H) / 2) : zero;
     ix = ix < zero ? zero : (ix > xmax ? xmax : ix);
     iy = iy < zero ? zero : (iy > ymax ? ymax : iy);
@@ -282,6 +293,51 @@ struct Taps {
   }
 #endif
 
+  // Where the planes are stored pixel-major: out[ch] = channel ch (R, G, B, σ) of one (H, W, 4)
+  // plane at the taps. With AVX2 (and not AVX-512), per lane one 8-float load per row fetches both
+  // neighbours, the rows are blended, and an 8 x 8 transpose gives the channels of the left and the
+  // right neighbours; the rows are prefetched 24 pixels (3 vectors) ahead.
+  inline void pixel_major_values(const scalar_t* plane, V out[4]) const {
+#if defined(__AVX2__) && !defined(__AVX512F__)
+    if constexpr (std::is_same_v<scalar_t, float>) {
+      const char* ahead = reinterpret_cast<const char*>(plane + 4 * (int64_t(o00[0]) + 24));
+      _mm_prefetch(ahead, _MM_HINT_T0);
+      _mm_prefetch(ahead + 4 * sizeof(float) * W, _MM_HINT_T0);
+      __m256 r[8];  // lane l: (RGBσ at x0, RGBσ at x0 + 1) of the upper row blended with the lower one
+      for (int l = 0; l < 8; ++l) {
+        const __m256 top = _mm256_loadu_ps(plane + 4 * int64_t(o00[l])), bottom = _mm256_loadu_ps(plane + 4 * int64_t(o10[l]));
+        r[l] = _mm256_fmadd_ps(_mm256_set1_ps(wy[l]), _mm256_sub_ps(bottom, top), top);
+      }
+      __m256 t[8], q[8];
+      for (int k = 0; k < 4; ++k) {
+        t[2 * k] = _mm256_unpacklo_ps(r[2 * k], r[2 * k + 1]);
+        t[2 * k + 1] = _mm256_unpackhi_ps(r[2 * k], r[2 * k + 1]);
+      }
+      for (int h = 0; h < 2; ++h) {  // lanes 4h … 4h+3: element e of q[4h + e % 4], upper half for e ≥ 4
+        q[4 * h] = _mm256_shuffle_ps(t[4 * h], t[4 * h + 2], _MM_SHUFFLE(1, 0, 1, 0));
+        q[4 * h + 1] = _mm256_shuffle_ps(t[4 * h], t[4 * h + 2], _MM_SHUFFLE(3, 2, 3, 2));
+        q[4 * h + 2] = _mm256_shuffle_ps(t[4 * h + 1], t[4 * h + 3], _MM_SHUFFLE(1, 0, 1, 0));
+        q[4 * h + 3] = _mm256_shuffle_ps(t[4 * h + 1], t[4 * h + 3], _MM_SHUFFLE(3, 2, 3, 2));
+      }
+      __m256 fx;
+      std::memcpy(&fx, &wx, sizeof fx);
+      for (int ch = 0; ch < 4; ++ch) {
+        const __m256 left = _mm256_permute2f128_ps(q[ch], q[4 + ch], 0x20), right = _mm256_permute2f128_ps(q[ch], q[4 + ch], 0x31);
+        const __m256 value = _mm256_fmadd_ps(fx, _mm256_sub_ps(right, left), left);
+        std::memcpy(&out[ch], &value, sizeof value);
+      }
+      return;
+    }
+#endif
+    for (int l = 0; l < Simd<scalar_t>::L; ++l) {
+      const scalar_t *up = plane + 4 * int64_t(o00[l]), *down = plane + 4 * int64_t(o10[l]);
+      for (int ch = 0; ch < 4; ++ch) {
+        const scalar_t top = up[ch] + wx[l] * (up[4 + ch] - up[ch]), bottom = down[ch] + wx[l] * (down[4 + ch] - down[ch]);
+        out[ch][l] = top + wy[l] * (bottom - top);
+      }
+    }
+  }
+
   // Value and its derivatives with respect to the grid coordinates.
   inline void sample(const scalar_t* plane, V& value, V& dx, V& dy) const {
     V a00, a01, a10, a11;
@@ -395,32 +451,48 @@ struct Sizes {
 
 template <typename scalar_t>
 struct Inputs {
-  const scalar_t *rgb, *sigma, *u, *v, *disparity, *gaps, *scale, *numer, *denom;
+  const scalar_t *rgb, *sigma, *pixel_major, *u, *v, *disparity, *gaps, *scale, *numer, *denom;  // planar or pixel-major planes
   scalar_t last_delta, log_t_min, eps;
 };
 
-Sizes check_inputs(const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
-                   const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom) {
-  TORCH_CHECK(rgb.dim() == 5 && rgb.size(2) == 3, "rgb must be (B, D, 3, H, W), got ", rgb.sizes());
-  const int64_t B = rgb.size(0), D = rgb.size(1), H = rgb.size(3), W = rgb.size(4), HW = H * W;
-  TORCH_CHECK(sigma.sizes() == at::IntArrayRef({B, D, 1, H, W}), "sigma must be (B, D, 1, H, W) like rgb, got ", sigma.sizes());
+// The sizes, after checking the per-ray and per-plane inputs against planes of B x D x H x W.
+Sizes check_inputs(int64_t B, int64_t D, int64_t H, int64_t W, at::ScalarType dtype, const at::Tensor& u, const at::Tensor& v,
+                   const at::Tensor& disparity, const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom) {
+  const int64_t HW = H * W;
   TORCH_CHECK(H >= 2 && W >= 2 && HW < (int64_t(1) << 31), "warp_composite: planes must be 2 to 2^31 pixels, got ", H, "x", W);
-  for (const at::Tensor* t : {&rgb, &sigma, &u, &v, &disparity, &gaps, &scale, &numer, &denom}) {
-    TORCH_CHECK(t->device().is_cpu() && t->is_contiguous() && t->scalar_type() == rgb.scalar_type(),
-                "warp_composite: every input must be a contiguous CPU tensor of rgb's dtype");
+  for (const at::Tensor* t : {&u, &v, &disparity, &gaps, &scale, &numer, &denom}) {
+    TORCH_CHECK(t->device().is_cpu() && t->is_contiguous() && t->scalar_type() == dtype,
+                "warp_composite: every input must be a contiguous CPU tensor of the planes' dtype");
   }
   TORCH_CHECK(u.sizes() == at::IntArrayRef({B, HW, 2}) && v.sizes() == u.sizes(), "u, v must be (B, HW, 2)");
   for (const at::Tensor* t : {&disparity, &gaps, &numer}) TORCH_CHECK(t->sizes() == at::IntArrayRef({B, D}), "per-plane inputs must be (B, D)");
   for (const at::Tensor* t : {&scale, &denom}) TORCH_CHECK(t->sizes() == at::IntArrayRef({B, HW}), "per-pixel inputs must be (B, HW)");
-  const int64_t L = rgb.scalar_type() == at::kDouble ? Simd<double>::L : Simd<float>::L;
+  const int64_t L = dtype == at::kDouble ? Simd<double>::L : Simd<float>::L;
   return {B, D, H, W, HW, (HW + L - 1) / L};
 }
 
+void check_planes(const at::Tensor& planes, const char* name) {
+  TORCH_CHECK(planes.device().is_cpu() && planes.is_contiguous() && (planes.scalar_type() == at::kFloat || planes.scalar_type() == at::kDouble),
+              "warp_composite: ", name, " must be a contiguous float32 or float64 CPU tensor");
+}
+
+Sizes check_inputs(const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
+                   const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom) {
+  TORCH_CHECK(rgb.dim() == 5 && rgb.size(2) == 3, "rgb must be (B, D, 3, H, W), got ", rgb.sizes());
+  const int64_t B = rgb.size(0), D = rgb.size(1), H = rgb.size(3), W = rgb.size(4);
+  TORCH_CHECK(sigma.sizes() == at::IntArrayRef({B, D, 1, H, W}), "sigma must be (B, D, 1, H, W) like rgb, got ", sigma.sizes());
+  check_planes(rgb, "rgb");
+  check_planes(sigma, "sigma");
+  TORCH_CHECK(sigma.scalar_type() == rgb.scalar_type(), "warp_composite: sigma must have rgb's dtype");
+  return check_inputs(B, D, H, W, rgb.scalar_type(), u, v, disparity, gaps, scale, numer, denom);
+}
+
 template <typename scalar_t>
-Inputs<scalar_t> pointers(const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
-                          const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom,
+Inputs<scalar_t> pointers(const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& planes, const at::Tensor& u, const at::Tensor& v,
+                          const at::Tensor& disparity, const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom,
                           double last_delta, double log_t_min, double eps) {
-  return {rgb.data_ptr<scalar_t>(), sigma.data_ptr<scalar_t>(), u.data_ptr<scalar_t>(), v.data_ptr<scalar_t>(), disparity.data_ptr<scalar_t>(),
+  const auto data = [](const at::Tensor& t) { return t.defined() ? t.data_ptr<scalar_t>() : nullptr; };
+  return {data(rgb), data(sigma), data(planes), u.data_ptr<scalar_t>(), v.data_ptr<scalar_t>(), disparity.data_ptr<scalar_t>(),
           gaps.data_ptr<scalar_t>(), scale.data_ptr<scalar_t>(), numer.data_ptr<scalar_t>(), denom.data_ptr<scalar_t>(),
           scalar_t(last_delta), scalar_t(log_t_min), scalar_t(eps)};
 }
@@ -453,33 +525,44 @@ struct Pixels {
     t.place_window();
     return t;
   }
-  // channel ch (R, G, B, σ) of plane j
+  // channel ch (R, G, B, σ) of plane j; plane j stored pixel-major
   const scalar_t* channel(int64_t j, int ch) const {
     return ch < 3 ? in.rgb + ((b * s.D + j) * 3 + ch) * s.HW : in.sigma + (b * s.D + j) * s.HW;
   }
+  const scalar_t* pixel_major_plane(int64_t j) const { return in.pixel_major + (b * s.D + j) * 4 * s.HW; }
   // τ_j = σ_j · δ_j: the plane gap times the per-ray factor, last_delta for the farthest plane
   V delta(int64_t j) const { return j == s.D - 1 ? splat<V>(in.last_delta) : in.gaps[b * s.D + j] * scale; }
   V transmittance(V log_t) const { return exp_nonpositive(log_t < in.log_t_min ? splat<V>(in.log_t_min) : log_t); }
 };
 
-template <typename scalar_t>
-void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, scalar_t* depth, scalar_t* opacity) {
+template <typename scalar_t, bool pixel_major>
+void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, scalar_t* depth, scalar_t* opacity, scalar_t* valid) {
   typedef typename Simd<scalar_t>::V V;
   constexpr int L = Simd<scalar_t>::L;
   at::parallel_for(0, s.B * s.vectors, 1, [&](int64_t begin, int64_t end) {
     for (int64_t task = begin; task < end; ++task) {
       const Pixels<scalar_t> px(s, in, task / s.vectors, (task % s.vectors) * L);
       const int64_t b = px.b, p0 = px.p0;
-      V log_t{}, t_prev = splat<V>(1), r{}, g{}, bl{}, weighted_numer{};
+      V log_t{}, t_prev = splat<V>(1), r{}, g{}, bl{}, weighted_numer{}, planes_inside{};
       for (int64_t j = 0; j < s.D; ++j) {
-        const Taps<scalar_t> taps = px.sampling_taps(j);
-        log_t -= taps.value(px.channel(j, 3)) * px.delta(j);
+        V c[4];  // the samples of R, G, B, σ
+        if constexpr (pixel_major) {
+          const Taps<scalar_t> taps = px.taps(j);
+          taps.pixel_major_values(px.pixel_major_plane(j), c);
+          planes_inside += taps.inside;
+        } else {  // σ first: its transmittance is on the critical path
+          const Taps<scalar_t> taps = px.sampling_taps(j);
+          c[3] = taps.value(px.channel(j, 3));
+          for (int ch = 0; ch < 3; ++ch) c[ch] = taps.value(px.channel(j, ch));
+          planes_inside += taps.inside;
+        }
+        log_t -= c[3] * px.delta(j);
         const V t_next = px.transmittance(log_t);
         const V w = t_prev - t_next;
         t_prev = t_next;
-        r += w * taps.value(px.channel(j, 0));
-        g += w * taps.value(px.channel(j, 1));
-        bl += w * taps.value(px.channel(j, 2));
+        r += w * c[0];
+        g += w * c[1];
+        bl += w * c[2];
         weighted_numer += w * in.numer[b * s.D + j];
       }
       const V op = 1 - t_prev, op_c = op < in.eps ? splat<V>(in.eps) : op;
@@ -487,24 +570,61 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
       store(rgb + (b * 3 + 1) * s.HW + p0, g, px.n);
       store(rgb + (b * 3 + 2) * s.HW + p0, bl, px.n);
       store(opacity + b * s.HW + p0, op, px.n);
+      store(valid + b * s.HW + p0, planes_inside, px.n);
       store(depth + b * s.HW + p0, weighted_numer / px.denom / op_c, px.n);
     }
   });
 }
 
-std::tuple<at::Tensor, at::Tensor, at::Tensor> forward(
+// The image (B, 3, HW), depth, opacity and the number of planes whose sample lies inside the source
+// image (B, HW) of planar (rgb, sigma) or pixel-major planes (the other undefined), the rest of the
+// inputs checked into s.
+std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render(
+    const Sizes& s, const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& planes, const at::Tensor& u, const at::Tensor& v,
+    const at::Tensor& disparity, const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom,
+    double last_delta, double log_t_min, double eps) {
+  const bool pixel_major = planes.defined();
+  const at::TensorOptions options = u.options();
+  at::Tensor image = at::empty({s.B, 3, s.HW}, options), depth = at::empty({s.B, s.HW}, options), opacity = at::empty({s.B, s.HW}, options);
+  at::Tensor valid = at::empty({s.B, s.HW}, options);
+  AT_DISPATCH_FLOATING_TYPES(u.scalar_type(), "warp_composite_forward", [&] {
+    const Inputs<scalar_t> in = pointers<scalar_t>(rgb, sigma, planes, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps);
+    scalar_t *out_image = image.data_ptr<scalar_t>(), *out_depth = depth.data_ptr<scalar_t>(), *out_opacity = opacity.data_ptr<scalar_t>();
+    if (pixel_major) {
+      forward_kernel<scalar_t, true>(s, in, out_image, out_depth, out_opacity, valid.data_ptr<scalar_t>());
+    } else {
+      forward_kernel<scalar_t, false>(s, in, out_image, out_depth, out_opacity, valid.data_ptr<scalar_t>());
+    }
+  });
+  return {image, depth, opacity, valid};
+}
+
+std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> forward(
     const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
     const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, double last_delta,
     double log_t_min, double eps) {
   const Sizes s = check_inputs(rgb, sigma, u, v, disparity, gaps, scale, numer, denom);
-  at::Tensor image = at::empty({s.B, 3, s.HW}, rgb.options());
-  at::Tensor depth = at::empty({s.B, s.HW}, rgb.options());
-  at::Tensor opacity = at::empty({s.B, s.HW}, rgb.options());
-  AT_DISPATCH_FLOATING_TYPES(rgb.scalar_type(), "warp_composite_forward", [&] {
-    forward_kernel<scalar_t>(s, pointers<scalar_t>(rgb, sigma, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps),
-                             image.data_ptr<scalar_t>(), depth.data_ptr<scalar_t>(), opacity.data_ptr<scalar_t>());
-  });
-  return {image, depth, opacity};
+  return render(s, rgb, sigma, at::Tensor(), u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps);
+}
+
+// forward for planes (B, D, H, W, 4) stored pixel-major (no backward: for rendering without autograd).
+std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> forward_pixel_major(
+    const at::Tensor& planes, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity, const at::Tensor& gaps,
+    const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, double last_delta, double log_t_min, double eps) {
+  TORCH_CHECK(planes.dim() == 5 && planes.size(4) == 4, "pixel-major planes must be (B, D, H, W, 4), got ", planes.sizes());
+  check_planes(planes, "planes");
+  const Sizes s = check_inputs(planes.size(0), planes.size(1), planes.size(2), planes.size(3), planes.scalar_type(), u, v, disparity, gaps,
+                               scale, numer, denom);
+  return render(s, at::Tensor(), at::Tensor(), planes, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps);
+}
+
+// Whether forward_pixel_major is vectorised for float32 in this build (AVX2 without AVX-512).
+bool pixel_major_vectorised() {
+#if defined(__AVX2__) && !defined(__AVX512F__)
+  return true;
+#else
+  return false;
+#endif
 }
 
 template <typename scalar_t>
@@ -631,7 +751,7 @@ std::vector<at::Tensor> backward(
                                 g_samples.data_ptr<scalar_t>(), g_rgb.data_ptr<scalar_t>(), g_sigma.data_ptr<scalar_t>(),
                                 g_u.data_ptr<scalar_t>(), g_v.data_ptr<scalar_t>(), g_scale.data_ptr<scalar_t>(),
                                 g_denom.data_ptr<scalar_t>(), partials.data_ptr<scalar_t>()};
-    backward_kernel<scalar_t>(s, pointers<scalar_t>(rgb, sigma, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps), grads);
+    backward_kernel<scalar_t>(s, pointers<scalar_t>(rgb, sigma, at::Tensor(), u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps), grads);
   });
   const at::Tensor per_plane = partials.sum(1);  // (B, 2, D)
   return {g_rgb, g_sigma, g_u, g_v, per_plane.select(1, 0).contiguous(), g_scale, per_plane.select(1, 1).contiguous(), g_denom};
@@ -642,4 +762,6 @@ std::vector<at::Tensor> backward(
 TORCH_LIBRARY(mononerf_render, m) {
   m.def("forward", &forward);
   m.def("backward", &backward);
+  m.def("forward_pixel_major", &forward_pixel_major);
+  m.def("pixel_major_vectorised", &pixel_major_vectorised);
 }

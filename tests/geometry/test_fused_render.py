@@ -72,15 +72,43 @@ def test_fused_render_and_gradients_match_the_pytorch_path(dtype, atol, size):
         assert torch.allclose(ours, ref, atol=atol * ref.abs().max(), rtol=0), name
 
 
-def test_fused_render_without_autograd_matches():
-    rgb, sigma, disparity, K = _scene(torch.float32)
+@pytest.mark.parametrize("size", [(13, 15), (24, 70)])
+@pytest.mark.parametrize("dtype, atol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
+@pytest.mark.parametrize("pixel_major", [False, True])
+def test_fused_render_without_autograd_matches(pixel_major, dtype, atol, size):
+    rgb, sigma, disparity, K = _scene(dtype, H=size[0], W=size[1])
     mpi = MPI(rgb=rgb.detach(), sigma=sigma.detach(), disparity=disparity)
-    T = _poses(torch.zeros(6))
+    T = _poses(torch.zeros(6, dtype=dtype))
     with torch.inference_mode():
-        ours, ref = render_target(mpi, K, K, T), render_target(mpi, K, K, T, fused=False)
-    assert "weights" not in ours
-    for key in ("rgb", "depth", "opacity"):
-        assert torch.allclose(ours[key], ref[key], atol=2e-5, rtol=0), key
+        for min_valid in (1, 3, 5):  # the kernel's count of planes sampled inside the image, at each threshold
+            ours = render_target(mpi.to_pixel_major() if pixel_major else mpi, K, K, T, min_valid)
+            ref = render_target(mpi, K, K, T, min_valid, fused=False)
+            assert "weights" not in ours
+            for key in ("rgb", "depth", "opacity", "mask"):
+                assert torch.allclose(ours[key], ref[key], atol=atol, rtol=0), key
+            assert 0 < ref["mask"].mean() < 1, min_valid
+
+
+def test_pixel_major_mpi_holds_the_same_planes_and_keeps_its_gradients():
+    rgb, sigma, disparity, K = _scene(torch.float32)
+    planar = MPI(rgb=rgb, sigma=sigma, disparity=disparity)
+    pixel_major = planar.to_pixel_major()
+    assert pixel_major.pixel_major.shape == (2, 5, 13, 15, 4) and pixel_major.pixel_major.is_contiguous()
+    assert torch.equal(pixel_major.rgb, rgb) and torch.equal(pixel_major.sigma, sigma)
+    repeated = pixel_major.repeat_interleave(2)
+    assert repeated.pixel_major.shape[0] == 4 and torch.equal(repeated.rgb[1], rgb[0])
+    T = _poses(torch.zeros(6))
+    grads = [torch.autograd.grad(render_target(mpi, K, K, T)["rgb"].square().sum(), (rgb, sigma)) for mpi in (planar, pixel_major)]
+    for ours, ref in zip(*grads):  # with autograd, the planar kernel renders the views of the copy
+        assert torch.allclose(ours, ref, atol=1e-6, rtol=0)
+
+
+def test_mpi_for_viewing_is_pixel_major_where_that_is_vectorised():
+    rgb, sigma, disparity, _ = _scene(torch.float32)
+    mpi = MPI(rgb=rgb.detach(), sigma=sigma.detach(), disparity=disparity)
+    assert mpi.for_viewing() is mpi  # autograd is on
+    with torch.no_grad():
+        assert (mpi.for_viewing().pixel_major is not None) == fused.pixel_major_is_vectorised()
 
 
 def test_fused_kernel_rejects_bad_shapes_with_a_clear_error():
@@ -90,10 +118,12 @@ def test_fused_kernel_rejects_bad_shapes_with_a_clear_error():
     fused.available()
     with pytest.raises(RuntimeError, match=r"per-pixel inputs must be \(B, HW\)"):
         torch.ops.mononerf_render.forward(rgb, sigma, u, v, per_plane, per_plane, torch.ones(1, 63), per_plane, per_pixel, 1e3, -80.0, 1e-6)
-    with pytest.raises(RuntimeError, match="contiguous CPU tensor of rgb's dtype"):
+    with pytest.raises(RuntimeError, match="contiguous CPU tensor of the planes' dtype"):
         torch.ops.mononerf_render.forward(rgb, sigma, u.double(), v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6)
     with pytest.raises(RuntimeError, match=r"sigma must be \(B, D, 1, H, W\) like rgb"):
         torch.ops.mononerf_render.forward(rgb, sigma[:, :2], u, v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6)
+    with pytest.raises(RuntimeError, match=r"pixel-major planes must be \(B, D, H, W, 4\)"):
+        torch.ops.mononerf_render.forward_pixel_major(rgb, u, v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6)
 
 
 def test_fused_renderer_can_be_switched_off():
