@@ -92,7 +92,7 @@ def train_command(data_root: Path, log_dir: Path, run_name: str, *extra: str) ->
     return [
         sys.executable, "train.py", "debug=smoke", "trainer=cpu", f"data.root={data_root}",
         f"paths.log_dir={log_dir}", f"run_name={run_name}", "eval_tasks=[]", "trainer.deterministic=true",
-        "trainer.max_steps=8", "trainer.max_epochs=-1", "trainer.limit_train_batches=3",
+        "trainer.max_steps=6", "trainer.max_epochs=-1", "trainer.limit_train_batches=3",
         "trainer.val_check_interval=3", "callbacks.checkpoint.every_n_train_steps=1", "seed=7", *extra,
     ]
 
@@ -114,7 +114,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(synthetic_root, tmp_pat
     subprocess.run(train_command(synthetic_root, tmp_path, "whole"), cwd=ROOT, env=env, check=True,
                    capture_output=True)
     whole = last_checkpoint(tmp_path, "whole")
-    assert whole["global_step"] == 8
+    assert whole["global_step"] == 6
 
     proc = subprocess.Popen(train_command(synthetic_root, tmp_path, "killed"), cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -123,11 +123,11 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(synthetic_root, tmp_pat
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     killed_at = last_checkpoint(tmp_path, "killed")["global_step"]  # readable: never half-written
-    assert 1 <= killed_at < 8, "the run was not killed in the middle"
+    assert 1 <= killed_at < 6, "the run was not killed in the middle"
     subprocess.run(train_command(synthetic_root, tmp_path, "killed", "ckpt_path=last"), cwd=ROOT, env=env,
                    check=True, capture_output=True)
     resumed = last_checkpoint(tmp_path, "killed")
-    assert resumed["global_step"] == 8, f"killed at step {killed_at}"
+    assert resumed["global_step"] == 6, f"killed at step {killed_at}"
     for name, value in whole["state_dict"].items():
         torch.testing.assert_close(resumed["state_dict"][name], value, rtol=1e-5, atol=1e-6, msg=name)
 

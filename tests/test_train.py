@@ -33,7 +33,7 @@ def tiny(tmp_path: Path, data_root: Path, *extra: str) -> list[str]:
 def test_every_experiment_config_trains_two_steps(experiment, synthetic_root, tmp_path):
     data_root = synthetic_root / "scannet" if "scannet" in experiment else synthetic_root
     run_train(*tiny(tmp_path, data_root, f"experiment={experiment}", "trainer=cpu", "trainer.precision=32-true",
-                    "eval_tasks=[]", "run_name=smoke"))
+                    "eval_tasks=[]", "run_name=smoke", "callbacks.checkpoint.every_n_train_steps=1000"))
     assert (tmp_path / "train" / "smoke" / "checkpoints" / "last.ckpt").is_file()
 
 
@@ -43,7 +43,7 @@ def _csv_rows(run: Path) -> list[dict]:
 
 
 def test_resume_continues_step_learning_rate_and_metrics(synthetic_root, tmp_path):
-    common = tiny(tmp_path, synthetic_root, "run_name=resume", "trainer.max_epochs=-1",
+    common = tiny(tmp_path, synthetic_root, "run_name=resume", "trainer.max_epochs=-1", "callbacks.checkpoint.every_n_train_steps=4",
                   "optim.scheduler.milestones=[1]", "trainer.limit_train_batches=2", "trainer.val_check_interval=2")
     run_train(*common, "trainer.max_steps=4")
     run = tmp_path / "train" / "resume"

@@ -1,5 +1,5 @@
-"""predict.py's camera trajectory with a model trained here, from scratch, on synthetic rooms (90
-steps of the demo config, about a minute and a half on 2 CPU cores): on held-out scenes its
+"""predict.py's camera trajectory with a model trained here, from scratch, on synthetic rooms (60
+steps of the demo config, about a minute on 2 CPU cores): on held-out scenes its
 Sim(3)-aligned error is far below that of a still camera."""
 
 import subprocess
@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_trajectory_of_a_model_trained_in_the_test(tmp_path):
     data = tmp_path / "rooms"
-    generate(data, layout="re10k", num_train=12, num_val=1, num_test=2, frames=40, size=64, seed=11, workers=2)
+    generate(data, layout="re10k", num_train=8, num_val=1, num_test=2, frames=40, size=64, seed=11, workers=2)
     subprocess.run(
         [sys.executable, "train.py", "experiment=demo", f"data.root={data}", f"paths.log_dir={tmp_path}",
          "run_name=trained", "eval_tasks=[]", "trainer.max_epochs=1", "ckpt_path=null"],
