@@ -525,7 +525,7 @@ struct Pixels {
     t.place_window();
     return t;
   }
-  // channel ch (R, G, B, σ) of plane j; plane j stored pixel-major
+  // channel ch (R, G, B, σ) of planar plane j; pixel-major plane j, (H, W, 4)
   const scalar_t* channel(int64_t j, int ch) const {
     return ch < 3 ? in.rgb + ((b * s.D + j) * 3 + ch) * s.HW : in.sigma + (b * s.D + j) * s.HW;
   }
