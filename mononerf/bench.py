@@ -420,7 +420,7 @@ def bench_inference(cfg: DictConfig, bc: BenchConfig, args, device: torch.device
         build_mpi = timed(lambda: net.build_mpi(image), repeats, 1, device)
         built = net.build_mpi(image)
         for_viewing = timed(built.for_viewing, repeats, 1, device)  # the pixel-major copy, where it pays
-        mpi = built.for_viewing()
+        mpi = built.for_viewing()  # the one kept for the views
         render = timed(lambda: net.render(mpi, K, K, T), 3 * repeats, 2, device)
     view_s = statistics.median(render)
     return {

@@ -280,8 +280,10 @@ def render_target(
     u, v = ((to_grid @ M @ rays).transpose(1, 2) for M in (P, Q))  # (B, HW, 2)
 
     separable = bool((numer.amin(1) > EPS * denom.amax(1)).all() and (denom > 0).all())  # every z ≥ EPS
+    valid_planes = None
     if separable and fused and not mpi.disparity.requires_grad and fused_cpu.usable(mpi.rgb):
         out = warp_composite_fused(mpi, u, v, numer, denom, ray_norm)
+        valid_planes = out.pop("valid_planes")  # counted by the kernel
     else:
         grid = torch.addcmul(u[:, None], mpi.disparity[:, :, None, None], v[:, None])  # (B, D, HW, 2)
         warped = F.grid_sample(
@@ -297,9 +299,7 @@ def render_target(
             z = (numer[:, :, None] / denom[:, None, :]).view(B, D, 1, height, width)
             sigma = warped[:, :, 3:] * (z > 0)  # planes behind the target camera contribute nothing
             out = composite(warped[:, :, :3], sigma, z.clamp_min(EPS), ray_norm.view(B, 1, 1, height, width))
-    if "valid_planes" in out:  # counted by the fused kernel
-        valid_planes = out.pop("valid_planes")
-    else:
+    if valid_planes is None:
         valid_planes = count_valid_planes(u, v, mpi.disparity, numer, denom, (height, width)).view(B, 1, height, width)
     out["mask"] = (valid_planes >= min_valid_planes).to(out["rgb"].dtype)
     return out

@@ -546,16 +546,14 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
       V log_t{}, t_prev = splat<V>(1), r{}, g{}, bl{}, weighted_numer{}, planes_inside{};
       for (int64_t j = 0; j < s.D; ++j) {
         V c[4];  // the samples of R, G, B, σ
+        const Taps<scalar_t> taps = pixel_major ? px.taps(j) : px.sampling_taps(j);
         if constexpr (pixel_major) {
-          const Taps<scalar_t> taps = px.taps(j);
           taps.pixel_major_values(px.pixel_major_plane(j), c);
-          planes_inside += taps.inside;
         } else {  // σ first: its transmittance is on the critical path
-          const Taps<scalar_t> taps = px.sampling_taps(j);
           c[3] = taps.value(px.channel(j, 3));
           for (int ch = 0; ch < 3; ++ch) c[ch] = taps.value(px.channel(j, ch));
-          planes_inside += taps.inside;
         }
+        planes_inside += taps.inside;
         log_t -= c[3] * px.delta(j);
         const V t_next = px.transmittance(log_t);
         const V w = t_prev - t_next;
