@@ -446,7 +446,9 @@ def bench_renderer(bc: BenchConfig, args, device: torch.device) -> dict:
     memory-bandwidth bound: reading the planes (RGB + σ, fp32) and writing the warped planes
     forward, reading their gradient and writing the planes' gradient backward (4 passes over
     ``B·D·4·H·W`` floats) at the measured copy bandwidth. Times the default path (the fused kernel
-    on the CPU) and the PyTorch path (``grid_sample`` + ``composite_separable``)."""
+    on the CPU) and the PyTorch path (``grid_sample`` + ``composite_separable``), and the default
+    path's forward alone (no autograd). Each backward writes fresh plane gradients
+    (``torch.autograd.grad``), as in training, where the planes are not leaves that accumulate."""
     torch.manual_seed(0)
     B, D, H, W = bc.batch, bc.planes, bc.height, bc.width
     rgb = torch.rand(B, D, 3, H, W, device=device, requires_grad=True)
@@ -456,17 +458,27 @@ def bench_renderer(bc: BenchConfig, args, device: torch.device) -> dict:
     T = torch.eye(4, device=device).repeat(B, 1, 1)
     T[:, :3, 3] = torch.tensor([0.05, -0.02, 0.1], device=device)
 
-    def step(fused: bool):
-        out = render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, T, fused=fused)
-        (out["rgb"].sum() + out["depth"].sum()).backward()
+    def render(fused: bool) -> dict:
+        return render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, T, fused=fused)
 
-    seconds, pytorch_seconds = (statistics.median(timed(lambda: step(f), max(args.steps, 3), 1, device)) for f in (True, False))
+    def step(fused: bool):
+        out = render(fused)
+        torch.autograd.grad(out["rgb"].sum() + out["depth"].sum(), (rgb, sigma))
+
+    def forward():
+        with torch.no_grad():
+            render(True)
+
+    repeats = max(args.steps, 3)
+    seconds, pytorch_seconds = (statistics.median(timed(lambda: step(f), repeats, 1, device)) for f in (True, False))
+    forward_seconds = statistics.median(timed(forward, repeats, 1, device))
     bandwidth = copy_bandwidth(device)
     plane_bytes = (rgb.numel() + sigma.numel()) * rgb.element_size()
     bound = 4 * plane_bytes / bandwidth
     return {
         "fused_kernel": device.type == "cpu" and fused_renderer_available(),
         "fwd_bwd_ms": round(1e3 * seconds, 2),
+        "fwd_ms": round(1e3 * forward_seconds, 2),
         "fwd_bwd_ms_pytorch_path": round(1e3 * pytorch_seconds, 2),
         "copy_gb_per_s": round(bandwidth / 1e9, 2),
         "bandwidth_bound_ms": round(1e3 * bound, 2),
@@ -556,7 +568,8 @@ def table(report: dict) -> str:
         if "renderer" in r:
             rr = r["renderer"]
             lines.append(
-                f"    renderer fwd+bwd {rr['fwd_bwd_ms']:.1f} ms{' (fused kernel)' if rr['fused_kernel'] else ''}, "
+                f"    renderer fwd+bwd {rr['fwd_bwd_ms']:.1f} ms{' (fused kernel)' if rr['fused_kernel'] else ''} "
+                f"(fwd alone {rr['fwd_ms']:.1f} ms), "
                 f"PyTorch path {rr['fwd_bwd_ms_pytorch_path']:.1f} ms; bandwidth bound {rr['bandwidth_bound_ms']:.1f} ms "
                 f"(copy {rr['copy_gb_per_s']:.1f} GB/s): {rr['ratio_to_bound']:.1f}x the bound"
             )

@@ -4,8 +4,9 @@
 // with bilinear, border-padded, align_corners=False sampling, then front-to-back compositing in
 // log space), done for a vector of target pixels at a time, plane by plane, so neither the warped
 // planes nor the weights are ever stored. The backward pass recomputes the samples, runs the
-// compositing gradient back to front, and scatters the sample gradients into the planes one plane
-// per task (no two tasks write the same plane, so no atomics).
+// compositing gradient back to front, keeping per sample only its weight and the gradient of its σ
+// (the RGB gradients are the weight times the pixel's), and then scatters the sample gradients into
+// the planes one plane per task (no two tasks write the same plane, so no atomics).
 //
 // Pixels are processed in SIMD vectors (GCC/Clang vector extensions) of the target's register
 // width: 64 bytes (16 floats or 8 doubles) with AVX-512, 32 bytes otherwise (wider vectors than the
@@ -410,13 +411,13 @@ inline typename Simd<scalar_t>::V lanes(const scalar_t* x, int64_t p0, int64_t H
   return out;
 }
 
-// Writes a full vector past the caches where it can (the sample gradients are read back only by the
+// Writes a vector past the caches where it can (the sample gradients are read back only by the
 // scatter pass, after every block has written them: caching them would evict the planes).
 template <typename scalar_t>
-inline void store_streaming(scalar_t* x, typename Simd<scalar_t>::V value, int n) {
+inline void store_streaming(scalar_t* x, typename Simd<scalar_t>::V value) {
 #if defined(__AVX512F__)
   if constexpr (std::is_same_v<scalar_t, float>) {
-    if (n == Simd<float>::L && reinterpret_cast<uintptr_t>(x) % 64 == 0) {
+    if (reinterpret_cast<uintptr_t>(x) % 64 == 0) {
       __m512 v;
       std::memcpy(&v, &value, sizeof v);
       _mm512_stream_ps(x, v);
@@ -425,7 +426,7 @@ inline void store_streaming(scalar_t* x, typename Simd<scalar_t>::V value, int n
   }
 #elif defined(__AVX2__)
   if constexpr (std::is_same_v<scalar_t, float>) {
-    if (n == Simd<float>::L && reinterpret_cast<uintptr_t>(x) % 32 == 0) {
+    if (reinterpret_cast<uintptr_t>(x) % 32 == 0) {
       __m256 v;
       std::memcpy(&v, &value, sizeof v);
       _mm256_stream_ps(x, v);
@@ -433,7 +434,7 @@ inline void store_streaming(scalar_t* x, typename Simd<scalar_t>::V value, int n
     }
   }
 #endif
-  for (int l = 0; l < n; ++l) x[l] = value[l];
+  std::memcpy(x, &value, sizeof value);
 }
 
 template <typename scalar_t>
@@ -628,7 +629,10 @@ bool pixel_major_vectorised() {
 template <typename scalar_t>
 struct Grads {
   const scalar_t *rgb, *depth, *opacity;                 // incoming: (B, 3, HW), (B, HW), (B, HW)
-  scalar_t *samples, *plane_rgb, *plane_sigma, *u, *v, *scale, *denom, *plane_partials;  // outgoing; samples (B, D, 4, HW) scratch
+  scalar_t *plane_rgb, *plane_sigma, *u, *v, *scale, *denom, *plane_partials;  // outgoing
+  // scratch (B, vectors, D, 2, L): per vector of target pixels and plane, the weight w and dL/dσ of
+  // the sample; a vector's planes are contiguous, so pass 1 writes one sequential stream
+  scalar_t* samples;
 };
 
 // Gradients of sum(g_rgb * rgb) + sum(g_depth * depth) + sum(g_opacity * opacity). With
@@ -642,6 +646,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
 
   // 1. Per vector of target pixels: the samples near to far, then the compositing gradient far to
   // near, into gr.samples, the per-pixel gradients and per-task partial sums of the per-plane ones.
+  const auto sample_block = [&](int64_t b, int64_t vector, int64_t j) { return gr.samples + ((b * s.vectors + vector) * D + j) * 2 * L; };
   at::parallel_for(0, s.B * s.vectors, 1, [&](int64_t begin, int64_t end) {
     // per plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and their grid derivatives
     std::vector<V> T(D + 1), T_grad(D + 1), c(4 * D), cx(4 * D), cy(4 * D);
@@ -694,8 +699,10 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
         for (int ch = 0; ch < 4; ++ch) {
           gx += g_sample[ch] * cx[4 * j + ch];
           gy += g_sample[ch] * cy[4 * j + ch];
-          store_streaming(gr.samples + ((b * D + j) * 4 + ch) * HW + p0, g_sample[ch], n);
         }
+        scalar_t* block = sample_block(b, p0 / L, j);
+        store_streaming(block, w);
+        store_streaming(block + L, g_sample[3]);
         gux += gx;
         guy += gy;
         gvx += d * gx;
@@ -712,17 +719,24 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
 #endif
   });
 
-  // 2. One plane per task: scatter the sample gradients through the bilinear taps.
+  // 2. One plane per task: scatter the sample gradients through the bilinear taps. A plane's blocks
+  // of gr.samples are D·2·L apart, too far for the hardware prefetcher: 4 vectors ahead.
   at::parallel_for(0, s.B * D, 1, [&](int64_t begin, int64_t end) {
     std::vector<scalar_t> acc(4 * HW);  // the plane's gradient, channels interleaved
     for (int64_t task = begin; task < end; ++task) {
       const int64_t b = task / D, j = task % D;
-      const scalar_t* g_samples = gr.samples + task * 4 * HW;
+      const scalar_t* g_rgb_image = gr.rgb + b * 3 * HW;
       std::fill(acc.begin(), acc.end(), scalar_t(0));
       for (int64_t p0 = 0; p0 < HW; p0 += L) {
         const Pixels<scalar_t> px(s, in, b, p0);
-        const V g[4] = {lanes(g_samples, p0, HW), lanes(g_samples + HW, p0, HW), lanes(g_samples + 2 * HW, p0, HW),
-                        lanes(g_samples + 3 * HW, p0, HW)};
+        const scalar_t* block = sample_block(b, p0 / L, j);
+#if defined(__AVX2__)
+        _mm_prefetch(reinterpret_cast<const char*>(block + 4 * D * 2 * L), _MM_HINT_T0);
+#endif
+        V w, g_sigma;
+        std::memcpy(&w, block, sizeof w);
+        std::memcpy(&g_sigma, block + L, sizeof g_sigma);
+        const V g[4] = {w * lanes(g_rgb_image, p0, HW), w * lanes(g_rgb_image + HW, p0, HW), w * lanes(g_rgb_image + 2 * HW, p0, HW), g_sigma};
         px.taps(j).scatter(acc.data(), g, px.n);
       }
       scalar_t *g_rgb = gr.plane_rgb + task * 3 * HW, *g_sigma = gr.plane_sigma + task * HW;
@@ -740,15 +754,15 @@ std::vector<at::Tensor> backward(
     const at::Tensor& g_depth, const at::Tensor& g_opacity, double last_delta, double log_t_min, double eps) {
   const Sizes s = check_inputs(rgb, sigma, u, v, disparity, gaps, scale, numer, denom);
   TORCH_CHECK(g_image.is_contiguous() && g_depth.is_contiguous() && g_opacity.is_contiguous(), "gradients must be contiguous");
-  at::Tensor g_samples = at::empty({s.B, s.D, 4, s.HW}, rgb.options());
   at::Tensor g_rgb = at::empty_like(rgb), g_sigma = at::empty_like(sigma), g_u = at::empty_like(u), g_v = at::empty_like(v);
   at::Tensor g_scale = at::empty_like(scale), g_denom = at::empty_like(denom);
   at::Tensor partials = at::empty({s.B, s.vectors, 2, s.D}, rgb.options());
   AT_DISPATCH_FLOATING_TYPES(rgb.scalar_type(), "warp_composite_backward", [&] {
+    const at::Tensor g_samples = at::empty({s.B, s.vectors, s.D, 2, Simd<scalar_t>::L}, rgb.options());
     const Grads<scalar_t> grads{g_image.data_ptr<scalar_t>(), g_depth.data_ptr<scalar_t>(), g_opacity.data_ptr<scalar_t>(),
-                                g_samples.data_ptr<scalar_t>(), g_rgb.data_ptr<scalar_t>(), g_sigma.data_ptr<scalar_t>(),
-                                g_u.data_ptr<scalar_t>(), g_v.data_ptr<scalar_t>(), g_scale.data_ptr<scalar_t>(),
-                                g_denom.data_ptr<scalar_t>(), partials.data_ptr<scalar_t>()};
+                                g_rgb.data_ptr<scalar_t>(), g_sigma.data_ptr<scalar_t>(), g_u.data_ptr<scalar_t>(),
+                                g_v.data_ptr<scalar_t>(), g_scale.data_ptr<scalar_t>(), g_denom.data_ptr<scalar_t>(),
+                                partials.data_ptr<scalar_t>(), g_samples.data_ptr<scalar_t>()};
     backward_kernel<scalar_t>(s, pointers<scalar_t>(rgb, sigma, at::Tensor(), u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps), grads);
   });
   const at::Tensor per_plane = partials.sum(1);  // (B, 2, D)
