@@ -66,7 +66,7 @@ class MPI:
     def to_pixel_major(self) -> "MPI":
         """This MPI with its planes copied into one pixel-major tensor, the layout the fused CPU
         kernel renders fastest without autograd (``fused_cpu.pixel_major_is_vectorised``); the copy
-        costs about one view's render."""
+        costs about a third of one view's render."""
         if self.pixel_major is not None:
             return self
         B, D, _, height, width = self.rgb.shape
@@ -280,11 +280,11 @@ def render_target(
     u, v = ((to_grid @ M @ rays).transpose(1, 2) for M in (P, Q))  # (B, HW, 2)
 
     separable = bool((numer.amin(1) > EPS * denom.amax(1)).all() and (denom > 0).all())  # every z ≥ EPS
-    valid_planes = None
     if separable and fused and not mpi.disparity.requires_grad and fused_cpu.usable(mpi.rgb):
         out = warp_composite_fused(mpi, u, v, numer, denom, ray_norm)
         valid_planes = out.pop("valid_planes")  # counted by the kernel
     else:
+        valid_planes = count_valid_planes(u, v, mpi.disparity, numer, denom, (height, width)).view(B, 1, height, width)
         grid = torch.addcmul(u[:, None], mpi.disparity[:, :, None, None], v[:, None])  # (B, D, HW, 2)
         warped = F.grid_sample(
             mpi.rgba.view(B * D, 4, height, width),
@@ -299,8 +299,6 @@ def render_target(
             z = (numer[:, :, None] / denom[:, None, :]).view(B, D, 1, height, width)
             sigma = warped[:, :, 3:] * (z > 0)  # planes behind the target camera contribute nothing
             out = composite(warped[:, :, :3], sigma, z.clamp_min(EPS), ray_norm.view(B, 1, 1, height, width))
-    if valid_planes is None:
-        valid_planes = count_valid_planes(u, v, mpi.disparity, numer, denom, (height, width)).view(B, 1, height, width)
     out["mask"] = (valid_planes >= min_valid_planes).to(out["rgb"].dtype)
     return out
 
