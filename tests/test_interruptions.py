@@ -101,29 +101,34 @@ def last_checkpoint(log_dir: Path, run_name: str) -> dict:
     return torch.load(log_dir / "train" / run_name / "checkpoints" / "last.ckpt", weights_only=True)
 
 
-def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 300) -> None:
+def wait_for(path: Path, proc: subprocess.Popen, log: Path | None = None, timeout: float = 300) -> None:
+    """Wait until ``path`` exists while ``proc`` runs; its output (piped, or in ``log``) if it exits first."""
     start = time.time()
     while not path.exists():
-        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        if proc.poll() is not None:
+            output = log.read_text() if log else proc.communicate()[0]
+            raise AssertionError(f"the run exited ({proc.returncode}) before {path} appeared:\n{output[-3000:]}")
         assert time.time() - start < timeout, f"{path} did not appear"
         time.sleep(0.2)
 
 
 def test_sigkill_then_resume_equals_an_uninterrupted_run(synthetic_root, tmp_path):
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    subprocess.run(train_command(synthetic_root, tmp_path, "whole"), cwd=ROOT, env=env, check=True,
-                   capture_output=True)
-    whole = last_checkpoint(tmp_path, "whole")
-    assert whole["global_step"] == 6
-
-    proc = subprocess.Popen(train_command(synthetic_root, tmp_path, "killed"), cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    wait_for(tmp_path / "train" / "killed" / "checkpoints" / "last.ckpt", proc)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}  # the two runs side by side, one core each
+    runs = {}
+    for name in ("whole", "killed"):
+        with (tmp_path / f"{name}.log").open("w") as log:  # the child keeps its own descriptor
+            runs[name] = subprocess.Popen(train_command(synthetic_root, tmp_path, name), cwd=ROOT, env=env,
+                                          stdout=log, stderr=subprocess.STDOUT)
+    proc = runs["killed"]
+    wait_for(tmp_path / "train" / "killed" / "checkpoints" / "last.ckpt", proc, tmp_path / "killed.log")
     time.sleep(random.Random().uniform(0.0, 1.5))  # anywhere in the following steps, saves included
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     killed_at = last_checkpoint(tmp_path, "killed")["global_step"]  # readable: never half-written
     assert 1 <= killed_at < 6, "the run was not killed in the middle"
+    assert runs["whole"].wait(timeout=600) == 0, (tmp_path / "whole.log").read_text()[-3000:]
+    whole = last_checkpoint(tmp_path, "whole")
+    assert whole["global_step"] == 6
     subprocess.run(train_command(synthetic_root, tmp_path, "killed", "ckpt_path=last"), cwd=ROOT, env=env,
                    check=True, capture_output=True)
     resumed = last_checkpoint(tmp_path, "killed")
