@@ -119,14 +119,20 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(synthetic_root, tmp_pat
         with (tmp_path / f"{name}.log").open("w") as log:  # the child keeps its own descriptor
             runs[name] = subprocess.Popen(train_command(synthetic_root, tmp_path, name), cwd=ROOT, env=env,
                                           stdout=log, stderr=subprocess.STDOUT)
-    proc = runs["killed"]
-    wait_for(tmp_path / "train" / "killed" / "checkpoints" / "last.ckpt", proc, tmp_path / "killed.log")
-    time.sleep(random.Random().uniform(0.0, 1.5))  # anywhere in the following steps, saves included
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    killed_at = last_checkpoint(tmp_path, "killed")["global_step"]  # readable: never half-written
-    assert 1 <= killed_at < 6, "the run was not killed in the middle"
-    assert runs["whole"].wait(timeout=600) == 0, (tmp_path / "whole.log").read_text()[-3000:]
+    try:
+        proc = runs["killed"]
+        wait_for(tmp_path / "train" / "killed" / "checkpoints" / "last.ckpt", proc, tmp_path / "killed.log")
+        time.sleep(random.Random().uniform(0.0, 1.5))  # anywhere in the following steps, saves included
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        killed_at = last_checkpoint(tmp_path, "killed")["global_step"]  # readable: never half-written
+        assert 1 <= killed_at < 6, "the run was not killed in the middle"
+        assert runs["whole"].wait(timeout=600) == 0, (tmp_path / "whole.log").read_text()[-3000:]
+    finally:  # a failed assertion leaves no training process behind for the rest of the suite
+        for run in runs.values():
+            if run.poll() is None:
+                run.kill()
+                run.wait()
     whole = last_checkpoint(tmp_path, "whole")
     assert whole["global_step"] == 6
     subprocess.run(train_command(synthetic_root, tmp_path, "killed", "ckpt_path=last"), cwd=ROOT, env=env,
