@@ -112,6 +112,65 @@ class _InterleavePhases(torch.autograd.Function):
         return grad, grad_bias, grad_shared
 
 
+class _Conv2x2(torch.autograd.Function):
+    """``F.conv2d(x, weight, bias)`` of a channels-last CPU ``x`` with 2×2 kernels, its weight
+    gradient one matrix product (``weight_grad_2x2``); the input gradient is oneDNN's."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+        ctx.save_for_backward(x, weight)
+        ctx.has_bias = bias is not None
+        return F.conv2d(x, weight, bias)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        x, weight = ctx.saved_tensors
+        grad = grad.contiguous(memory_format=torch.channels_last)
+        need_x, need_weight, need_bias = ctx.needs_input_grad
+        grad_x = None
+        if need_x:
+            output_mask = [True, False, False]
+            grad_x = torch.ops.aten.convolution_backward(grad, x, weight, None, [1, 1], [0, 0], [1, 1], False, [0, 0], 1, output_mask)[0]
+        grad_weight = weight_grad_2x2(x, grad) if need_weight else None
+        grad_bias = grad.sum((0, 2, 3)) if ctx.has_bias and need_bias else None
+        return grad_x, grad_weight, grad_bias
+
+
+def weight_grad_2x2(x: torch.Tensor, grad: torch.Tensor, chunk_bytes: int = 2**26) -> torch.Tensor:
+    """Weight gradient (O, I, 2, 2) of an unpadded 2×2 convolution of channels-last ``x`` (N, I, H, W)
+    with output gradient ``grad`` (N, O, H−1, W−1).
+
+    The four shifted windows of ``x``, concatenated along the channels, are a (pixels, 4·I) matrix
+    whose product with the (pixels, O) gradient is the weight gradient; it is formed for as many
+    images at a time as fit in ``chunk_bytes``. oneDNN computes this gradient for the decoder's
+    phase convolutions (few input channels, large images) 1.4–1.9× slower on the CPU
+    (docs/benchmarks.md).
+    """
+    N, in_channels, H, W = x.shape
+    out_channels, rows, cols = grad.shape[1:]
+    pixels, taps = x.permute(0, 2, 3, 1), grad.permute(0, 2, 3, 1)  # (N, H, W, I), (N, H−1, W−1, O)
+    step = max(1, chunk_bytes // (rows * cols * 4 * in_channels * x.element_size()))
+    out = None
+    for start in range(0, N, step):
+        window = pixels[start : start + step]
+        shifted = torch.cat([window[:, i : i + rows, j : j + cols] for i in (0, 1) for j in (0, 1)], dim=3)
+        product = taps[start : start + step].reshape(-1, out_channels).t() @ shifted.view(-1, 4 * in_channels)
+        out = product if out is None else out.add_(product)  # a matmul, as the FLOP counter counts it
+    return out.view(out_channels, 2, 2, in_channels).permute(0, 3, 1, 2).contiguous()
+
+
+def conv2x2(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+    """``F.conv2d(x, weight, bias)`` for 2×2 kernels: through ``_Conv2x2`` where ``x`` is a
+    channels-last CPU tensor of ``weight``'s dtype and autocast is off, else as it is."""
+    fast = (
+        x.device.type == "cpu"
+        and x.dtype == weight.dtype
+        and _memory_format(x) is torch.channels_last
+        and not torch.is_autocast_enabled("cpu")
+    )
+    return _Conv2x2.apply(x, weight, bias) if fast else F.conv2d(x, weight, bias)
+
+
 def upsample_conv3x3(
     x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None, shared: torch.Tensor | None = None
 ) -> torch.Tensor:
@@ -130,7 +189,7 @@ def upsample_conv3x3(
     rows = _phase_taps(weight, 2, 0)  # (row phase, O, I, 2, 3)
     kernels = _phase_taps(rows, 4, 1).reshape(4 * out_channels, in_channels, 2, 2)  # phase-major
     per_plane = bias is not None and bias.dim() == 2
-    phases = F.conv2d(pad1(x, "replicate"), kernels, None if bias is None or per_plane else bias.repeat(4))
+    phases = conv2x2(pad1(x, "replicate"), kernels, None if bias is None or per_plane else bias.repeat(4))
     plane_bias = bias.to(phases.dtype) if per_plane else None
     shared = shared.to(phases.dtype) if shared is not None else None
     return _InterleavePhases.apply(phases, plane_bias, shared)

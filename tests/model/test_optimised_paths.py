@@ -4,7 +4,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from mononerf.models.layers import upsample, upsample_conv3x3
+from mononerf.models.layers import conv2x2, upsample, upsample_conv3x3, weight_grad_2x2
 from mononerf.models.mpi_decoder import MPIDecoder, PlaneConditionedConv
 
 ENCODER_CHANNELS = [16, 24, 40, 96, 320]
@@ -68,6 +68,34 @@ def test_upsample_conv_equals_padded_conv_of_upsampled(size, channels_last):
     expected = torch.autograd.grad(reference(*inputs), inputs, grad_out)
     for g, e in zip(torch.autograd.grad(got, inputs, grad_out), expected):
         assert torch.allclose(g, e, atol=1e-10)
+
+
+@pytest.mark.parametrize("chunk_bytes", [1, 2**12, 2**26])  # one image, a few, all at a time
+def test_weight_grad_2x2_equals_convolution_backward(chunk_bytes):
+    torch.manual_seed(0)
+    x = torch.randn(5, 3, 7, 6, dtype=torch.float64).contiguous(memory_format=torch.channels_last)
+    weight = torch.randn(4, 3, 2, 2, dtype=torch.float64)
+    grad = torch.randn(5, 4, 6, 5, dtype=torch.float64).contiguous(memory_format=torch.channels_last)
+    mask = [False, True, False]
+    expected = torch.ops.aten.convolution_backward(grad, x, weight, None, [1, 1], [0, 0], [1, 1], False, [0, 0], 1, mask)[1]
+    assert torch.allclose(weight_grad_2x2(x, grad, chunk_bytes), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_conv2x2_values_and_gradients_equal_conv2d(channels_last):
+    torch.manual_seed(0)
+    x = torch.randn(3, 4, 6, 5, dtype=torch.float64)
+    if channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    x.requires_grad_(True)
+    weight = torch.randn(8, 4, 2, 2, dtype=torch.float64, requires_grad=True)
+    bias = torch.randn(8, dtype=torch.float64, requires_grad=True)
+    got, expected = conv2x2(x, weight, bias), F.conv2d(x, weight, bias)
+    assert torch.allclose(got, expected, atol=1e-12)
+    grad_out = torch.randn_like(expected)
+    for g, e in zip(torch.autograd.grad(got, (x, weight, bias), grad_out), torch.autograd.grad(expected, (x, weight, bias), grad_out)):
+        assert torch.allclose(g, e, atol=1e-11)
+    assert torch.autograd.gradcheck(conv2x2, (x, weight, bias))
 
 
 def _features(batch: int, height: int, width: int) -> list[torch.Tensor]:
