@@ -136,7 +136,7 @@ class _Conv2x2(torch.autograd.Function):
         return grad_x, grad_weight, grad_bias
 
 
-def weight_grad_2x2(x: torch.Tensor, grad: torch.Tensor, chunk_bytes: int = 2**26) -> torch.Tensor:
+def weight_grad_2x2(x: torch.Tensor, grad: torch.Tensor, chunk_bytes: int = 2**24) -> torch.Tensor:
     """Weight gradient (O, I, 2, 2) of an unpadded 2×2 convolution of channels-last ``x`` (N, I, H, W)
     with output gradient ``grad`` (N, O, H−1, W−1).
 

@@ -70,7 +70,7 @@ def test_upsample_conv_equals_padded_conv_of_upsampled(size, channels_last):
         assert torch.allclose(g, e, atol=1e-10)
 
 
-@pytest.mark.parametrize("chunk_bytes", [1, 2**12, 2**26])  # one image, a few, all at a time
+@pytest.mark.parametrize("chunk_bytes", [1, 2**12, 2**24])  # one image, a few, all at a time
 def test_weight_grad_2x2_equals_convolution_backward(chunk_bytes):
     torch.manual_seed(0)
     x = torch.randn(5, 3, 7, 6, dtype=torch.float64).contiguous(memory_format=torch.channels_last)
