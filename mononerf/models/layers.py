@@ -143,10 +143,10 @@ def weight_grad_2x2(x: torch.Tensor, grad: torch.Tensor, chunk_bytes: int = 2**2
     The four shifted windows of ``x``, concatenated along the channels, are a (pixels, 4·I) matrix
     whose product with the (pixels, O) gradient is the weight gradient; it is formed for as many
     images at a time as fit in ``chunk_bytes``. oneDNN computes this gradient for the decoder's
-    phase convolutions (few input channels, large images) 1.4–1.9× slower on the CPU
-    (docs/benchmarks.md).
+    phase convolutions (4–256 input channels over 64 planes) 1.4–2× slower on the 2-core AMD
+    benchmark CPU (docs/benchmarks.md).
     """
-    N, in_channels, H, W = x.shape
+    N, in_channels = x.shape[:2]
     out_channels, rows, cols = grad.shape[1:]
     pixels, taps = x.permute(0, 2, 3, 1), grad.permute(0, 2, 3, 1)  # (N, H, W, I), (N, H−1, W−1, O)
     step = max(1, chunk_bytes // (rows * cols * 4 * in_channels * x.element_size()))
@@ -155,7 +155,7 @@ def weight_grad_2x2(x: torch.Tensor, grad: torch.Tensor, chunk_bytes: int = 2**2
         window = pixels[start : start + step]
         shifted = torch.cat([window[:, i : i + rows, j : j + cols] for i in (0, 1) for j in (0, 1)], dim=3)
         product = taps[start : start + step].reshape(-1, out_channels).t() @ shifted.view(-1, 4 * in_channels)
-        out = product if out is None else out.add_(product)  # a matmul, as the FLOP counter counts it
+        out = product if out is None else out.add_(product)  # not addmm_, which the FLOP counter misses
     return out.view(out_channels, 2, 2, in_channels).permute(0, 3, 1, 2).contiguous()
 
 
