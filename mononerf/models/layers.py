@@ -119,7 +119,6 @@ class _Conv2x2(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
         ctx.save_for_backward(x, weight)
-        ctx.has_bias = bias is not None
         return F.conv2d(x, weight, bias)
 
     @staticmethod
@@ -132,7 +131,7 @@ class _Conv2x2(torch.autograd.Function):
             output_mask = [True, False, False]
             grad_x = torch.ops.aten.convolution_backward(grad, x, weight, None, [1, 1], [0, 0], [1, 1], False, [0, 0], 1, output_mask)[0]
         grad_weight = weight_grad_2x2(x, grad) if need_weight else None
-        grad_bias = grad.sum((0, 2, 3)) if ctx.has_bias and need_bias else None
+        grad_bias = grad.sum((0, 2, 3)) if need_bias else None  # False where bias is None
         return grad_x, grad_weight, grad_bias
 
 

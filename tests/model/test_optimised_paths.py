@@ -70,7 +70,7 @@ def test_upsample_conv_equals_padded_conv_of_upsampled(size, channels_last):
         assert torch.allclose(g, e, atol=1e-10)
 
 
-@pytest.mark.parametrize("chunk_bytes", [1, 2**12, 2**24])  # one image, a few, all at a time
+@pytest.mark.parametrize("chunk_bytes", [1, 2**13, 2**24])  # 1, 2 (and a last 1), all 5 images at a time
 def test_weight_grad_2x2_equals_convolution_backward(chunk_bytes):
     torch.manual_seed(0)
     x = torch.randn(5, 3, 7, 6, dtype=torch.float64).contiguous(memory_format=torch.channels_last)
@@ -81,19 +81,19 @@ def test_weight_grad_2x2_equals_convolution_backward(chunk_bytes):
     assert torch.allclose(weight_grad_2x2(x, grad, chunk_bytes), expected, atol=1e-12)
 
 
-@pytest.mark.parametrize("channels_last", [False, True])
-def test_conv2x2_values_and_gradients_equal_conv2d(channels_last):
+@pytest.mark.parametrize("bias", [True, False])
+def test_conv2x2_values_and_gradients_equal_conv2d(bias):
     torch.manual_seed(0)
-    x = torch.randn(3, 4, 6, 5, dtype=torch.float64)
-    if channels_last:
-        x = x.contiguous(memory_format=torch.channels_last)
-    x.requires_grad_(True)
+    x = torch.randn(3, 4, 6, 5, dtype=torch.float64).contiguous(memory_format=torch.channels_last).requires_grad_()
     weight = torch.randn(8, 4, 2, 2, dtype=torch.float64, requires_grad=True)
-    bias = torch.randn(8, dtype=torch.float64, requires_grad=True)
+    bias = torch.randn(8, dtype=torch.float64, requires_grad=True) if bias else None
     got, expected = conv2x2(x, weight, bias), F.conv2d(x, weight, bias)
+    assert type(got.grad_fn).__name__ == "_Conv2x2Backward"  # the matrix-product weight gradient
+    assert type(conv2x2(x.contiguous(), weight, bias).grad_fn).__name__ == "ConvolutionBackward0"  # NCHW: F.conv2d
     assert torch.allclose(got, expected, atol=1e-12)
+    inputs = (x, weight) if bias is None else (x, weight, bias)
     grad_out = torch.randn_like(expected)
-    for g, e in zip(torch.autograd.grad(got, (x, weight, bias), grad_out), torch.autograd.grad(expected, (x, weight, bias), grad_out)):
+    for g, e in zip(torch.autograd.grad(got, inputs, grad_out), torch.autograd.grad(expected, inputs, grad_out)):
         assert torch.allclose(g, e, atol=1e-11)
     assert torch.autograd.gradcheck(conv2x2, (x, weight, bias))
 
