@@ -160,9 +160,10 @@ def weight_grad_2x2(x: torch.Tensor, grad: torch.Tensor, chunk_bytes: int = 2**2
 
 def conv2x2(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
     """``F.conv2d(x, weight, bias)`` for 2×2 kernels: through ``_Conv2x2`` where ``x`` is a
-    channels-last CPU tensor of ``weight``'s dtype and autocast is off, else as it is."""
+    channels-last float32 / float64 CPU tensor of ``weight``'s dtype and autocast is off, else as it is."""
     fast = (
         x.device.type == "cpu"
+        and x.dtype in (torch.float32, torch.float64)
         and x.dtype == weight.dtype
         and _memory_format(x) is torch.channels_last
         and not torch.is_autocast_enabled("cpu")
