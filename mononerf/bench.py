@@ -1,6 +1,8 @@
 """Speed and memory benchmark of training and inference: ``python -m mononerf.bench``.
 
-For every config ``HxWxDxB`` (image height, width, planes, batch) it measures the training step
+For every config, ``HxWxDxB`` (image height, width, planes, batch) of the default training config
+or the name of an experiment config (``demo``: the CPU demo's size, scales and loss weights), it
+measures the training step
 (forward, objective, backward, gradient clipping, optimizer step) on random clips, the split of
 its time between the sub-networks, the renderer, the losses and the optimizer (torch.profiler;
 backward ops are attributed to the stage whose forward op created them), its FLOPs
@@ -31,6 +33,7 @@ from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
+from hydra.errors import HydraException
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 from torch.profiler import ProfilerActivity, profile, record_function
@@ -47,7 +50,7 @@ from mononerf.precision import warn_if_bf16_is_emulated
 from mononerf.lit.module import MonoNeRFModule
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_CONFIGS = "256x256x64x4,128x128x16x4"
+DEFAULT_CONFIGS = "256x256x64x4,demo"
 SUBNETS = ("depth_encoder", "pose_encoder", "mpi_decoder")
 STAGES = (*SUBNETS, "renderer", "losses", "optimizer", "other")
 RANGE = "stage::"
@@ -56,38 +59,50 @@ BACKWARD = "autograd::engine::evaluate_function:"
 
 @dataclass(frozen=True)
 class BenchConfig:
-    """Image size, plane count and batch of one benchmarked configuration."""
+    """Image size, plane count and batch of one benchmarked configuration, optionally on top of an
+    experiment config (``conf/experiment/<name>.yaml``, e.g. the CPU demo's scales and loss weights)."""
 
     height: int
     width: int
     planes: int
     batch: int
+    experiment: str | None = None
 
     @classmethod
     def parse(cls, text: str) -> "BenchConfig":
+        """``HxWxDxB`` (the default training config at that size) or an experiment's name (its size)."""
+        if (ROOT / "conf" / "experiment" / f"{text}.yaml").is_file():
+            data, model = (compose_config(None, [f"experiment={text}"])[key] for key in ("data", "model"))
+            return cls(*data.image_size, model.num_planes, data.batch_size, experiment=text)
         parts = text.lower().split("x")
         if len(parts) != 4 or not all(p.isdigit() for p in parts):
-            raise argparse.ArgumentTypeError(f"config must look like HxWxDxB (e.g. 256x256x64x4), got {text!r}")
+            names = ", ".join(sorted(f.stem for f in (ROOT / "conf" / "experiment").glob("*.yaml")))
+            raise argparse.ArgumentTypeError(
+                f"config must look like HxWxDxB (e.g. 256x256x64x4) or name an experiment ({names}), got {text!r}"
+            )
         return cls(*map(int, parts))
 
-    def __str__(self) -> str:
+    @property
+    def size(self) -> str:
         return f"{self.height}x{self.width}x{self.planes}x{self.batch}"
+
+    def __str__(self) -> str:
+        return self.experiment or self.size
 
 
 # -- set-up ----------------------------------------------------------------------------------------
-def compose_config(bc: BenchConfig, overrides: list[str]) -> DictConfig:
-    """The training config of ``python train.py`` at this size, plus user overrides."""
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose(
-            "train",
-            overrides=[
-                f"paths.root_dir={ROOT}",
-                f"model.num_planes={bc.planes}",
-                f"data.image_size=[{bc.height},{bc.width}]",
-                f"data.batch_size={bc.batch}",
-                *overrides,
-            ],
-        )
+def compose_config(bc: BenchConfig | None, overrides: list[str]) -> DictConfig:
+    """The training config of ``python train.py`` (with the config's experiment) at the config's size,
+    plus user overrides; a bad override exits with Hydra's message."""
+    experiment = [f"experiment={bc.experiment}"] if bc and bc.experiment else []
+    size = [] if bc is None else [
+        f"model.num_planes={bc.planes}", f"data.image_size=[{bc.height},{bc.width}]", f"data.batch_size={bc.batch}"
+    ]
+    try:
+        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+            return compose("train", overrides=[f"paths.root_dir={ROOT}", *experiment, *size, *overrides])
+    except HydraException as error:
+        raise SystemExit(f"python -m mononerf.bench: cannot compose the config with {overrides}: {error}") from None
 
 
 def build(cfg: DictConfig, device: torch.device) -> tuple[MonoNeRFModule, torch.optim.Optimizer]:
@@ -562,7 +577,8 @@ def table(report: dict) -> str:
             d.get("folders", {}).get("clips_per_s"), d.get("shards", {}).get("clips_per_s"),
         ]
         widths = (9, 8, 10, 10, 9, 9, 10, 9, 9, 9, 8)
-        lines.append(f"{name:<16}" + "".join(_cell(c, w) for c, w in zip(cells, widths)))
+        label = name if r.get("size", name) == name else f"{name} {r['size']}"
+        lines.append(f"{label:<16}" + "".join(_cell(c, w) for c, w in zip(cells, widths)))
         for stage, split in t.get("stages", {}).items():
             lines.append(f"    {stage:<14}{split['forward_ms']:>10.1f} ms fwd{split['backward_ms']:>10.1f} ms bwd{100 * split['share']:>7.1f} %")
         if "renderer" in r:
@@ -593,7 +609,7 @@ def _cell(value, width: int) -> str:
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m mononerf.bench", description=__doc__.split("\n\n")[0])
-    p.add_argument("--configs", default=DEFAULT_CONFIGS, help="comma-separated HxWxDxB (height, width, planes, batch)")
+    p.add_argument("--configs", default=DEFAULT_CONFIGS, help="comma-separated HxWxDxB (height, width, planes, batch) or experiment names (demo: the CPU demo)")
     p.add_argument("--steps", type=int, default=5, help="timed training steps per config (median reported)")
     p.add_argument("--warmup", type=int, default=2, help="untimed steps before timing")
     p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32", help="bf16: autocast as trainer.precision=bf16-mixed")
@@ -664,7 +680,10 @@ def run_config(bc: BenchConfig, args, device: torch.device) -> dict:
 
 def main(argv=None) -> dict:
     args = parse_args(argv)
-    configs = [BenchConfig.parse(c) for c in args.configs.split(",") if c]
+    try:
+        configs = [BenchConfig.parse(c) for c in args.configs.split(",") if c]
+    except argparse.ArgumentTypeError as error:
+        raise SystemExit(f"python -m mononerf.bench: --configs: {error}") from None
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.memory_limit_gb:
@@ -685,7 +704,7 @@ def main(argv=None) -> dict:
         else:
             print(f"{bc} ...", file=sys.stderr, flush=True)
             result = run_config_in_subprocess(str(bc), argv)
-        report["configs"][str(bc)] = result
+        report["configs"][str(bc)] = result = {"size": bc.size, **result}
         train = result.get("train", {})
         if "achieved_flop_per_s" in train:  # against the fastest matmul of the run and of this config
             reference = max(report["matmul_flop_per_s"], train["matmul_flop_per_s"])

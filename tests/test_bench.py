@@ -1,5 +1,7 @@
 """The benchmark script runs end to end and reports every figure it promises (no timing asserted)."""
 
+import pytest
+
 from mononerf import bench
 
 
@@ -21,3 +23,18 @@ def test_bench_reports_every_part_and_the_bf16_deviation(capsys):
     assert -1 <= deviation["grad_cosine"] <= 1
     assert 0 <= deviation["view_rgb_mean_abs_dev"] < 0.05
     assert "bf16 vs fp32" in capsys.readouterr().err
+
+
+def test_an_experiment_name_benchmarks_that_experiment():
+    config = bench.BenchConfig.parse("demo")
+    assert (config.size, str(config)) == ("64x64x8x4", "demo")
+    cfg = bench.compose_config(config, [])
+    assert cfg.model.num_scales == 2 and cfg.optim.optimizer.lr == 3.0e-4  # conf/experiment/demo.yaml
+    assert bench.compose_config(bench.BenchConfig.parse("64x64x8x4"), []).model.num_scales == 4
+
+
+def test_bad_configs_and_overrides_exit_with_their_message():
+    with pytest.raises(SystemExit, match="name an experiment \\(demo, .*got 'dem'"):
+        bench.main(["--configs", "dem"])
+    with pytest.raises(SystemExit, match="cannot compose .*model.nonsense"):
+        bench.compose_config(bench.BenchConfig.parse("demo"), ["model.nonsense=3"])
