@@ -596,8 +596,9 @@ def table(report: dict) -> str:
                 f"(cosine {dev['grad_cosine']:.5f}), view RGB max {dev['view_rgb_max_abs_dev']:.2e} / mean "
                 f"{dev['view_rgb_mean_abs_dev']:.2e}, view depth {dev['view_depth_rel_dev']:.2e} rel."
             )
-        if "error" in r:
-            lines.append(f"    error: {r['error']}")
+        for error in (r.get("error"), d.get("error")):
+            if error:
+                lines.append(f"    error: {error}")
     return "\n".join(lines)
 
 
@@ -673,8 +674,12 @@ def run_config(bc: BenchConfig, args, device: torch.device) -> dict:
         if "memory" not in str(error).lower() and not isinstance(error, MemoryError):
             raise
         result["error"] = f"out of memory: {str(error).splitlines()[0][:200]}"
-    if "data" in parts:
-        result["data"] = bench_data(cfg, args.data_batches, args.shards)
+    if "data" in parts:  # a missing dataset is reported with the other parts' figures kept
+        try:
+            result["data"] = bench_data(cfg, args.data_batches, args.shards)
+        except FileNotFoundError as error:
+            hint = " (`make data` writes the synthetic rooms of the default data config)" if "synthetic" in str(cfg.data.root) else ""
+            result["data"] = {"error": f"no data to load: {error}{hint}"}
     return result
 
 

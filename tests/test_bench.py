@@ -38,3 +38,14 @@ def test_bad_configs_and_overrides_exit_with_their_message():
         bench.main(["--configs", "dem"])
     with pytest.raises(SystemExit, match="cannot compose .*model.nonsense"):
         bench.compose_config(bench.BenchConfig.parse("demo"), ["model.nonsense=3"])
+
+
+def test_missing_data_is_reported_with_the_other_figures(tmp_path, capsys):
+    report = bench.main(
+        ["--configs", "64x64x4x1", "--parts", "inference,data", "--threads", "1", "--matmul-size", "256",
+         "--override", f"data.root={tmp_path / 'synthetic'}"]
+    )
+    result = report["configs"]["64x64x4x1"]
+    assert result["inference"]["views_per_s"] > 0
+    assert "no data to load" in result["data"]["error"] and "make data" in result["data"]["error"]
+    assert "error: no data to load" in capsys.readouterr().err
