@@ -610,7 +610,11 @@ def _cell(value, width: int) -> str:
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m mononerf.bench", description=__doc__.split("\n\n")[0])
-    p.add_argument("--configs", default=DEFAULT_CONFIGS, help="comma-separated HxWxDxB (height, width, planes, batch) or experiment names (demo: the CPU demo)")
+    p.add_argument(
+        "--configs", default=DEFAULT_CONFIGS,
+        help="comma-separated HxWxDxB (height, width, planes, batch) or experiment names (demo: the CPU demo); "
+        "a repeated config is measured again and reported as 'NAME (2)', ...",
+    )
     p.add_argument("--steps", type=int, default=5, help="timed training steps per config (median reported)")
     p.add_argument("--warmup", type=int, default=2, help="untimed steps before timing")
     p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32", help="bf16: autocast as trainer.precision=bf16-mixed")
@@ -678,7 +682,8 @@ def run_config(bc: BenchConfig, args, device: torch.device) -> dict:
         try:
             result["data"] = bench_data(cfg, args.data_batches, args.shards)
         except FileNotFoundError as error:
-            hint = " (`make data` writes the synthetic rooms of the default data config)" if "synthetic" in str(cfg.data.root) else ""
+            synthetic = "synthetic" in str(cfg.data.root)
+            hint = " (`make data` writes the synthetic rooms of the default data config)" if synthetic else ""
             result["data"] = {"error": f"no data to load: {error}{hint}"}
     return result
 
@@ -703,13 +708,14 @@ def main(argv=None) -> dict:
         "configs": {},
     }
     argv = list(argv if argv is not None else sys.argv[1:])
-    for bc in configs:
+    for index, bc in enumerate(configs):
         if args.same_process or len(configs) == 1:
             result = run_config(bc, args, device)
         else:
             print(f"{bc} ...", file=sys.stderr, flush=True)
             result = run_config_in_subprocess(str(bc), argv)
-        report["configs"][str(bc)] = result = {"size": bc.size, **result}
+        repeat = configs[:index].count(bc) + 1
+        report["configs"][str(bc) if repeat == 1 else f"{bc} ({repeat})"] = result = {"size": bc.size, **result}
         train = result.get("train", {})
         if "achieved_flop_per_s" in train:  # against the fastest matmul of the run and of this config
             reference = max(report["matmul_flop_per_s"], train["matmul_flop_per_s"])

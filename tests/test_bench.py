@@ -40,12 +40,13 @@ def test_bad_configs_and_overrides_exit_with_their_message():
         bench.compose_config(bench.BenchConfig.parse("demo"), ["model.nonsense=3"])
 
 
-def test_missing_data_is_reported_with_the_other_figures(tmp_path, capsys):
+def test_missing_data_is_reported_with_the_other_figures_and_repeats_are_kept(tmp_path, capsys):
     report = bench.main(
-        ["--configs", "64x64x4x1", "--parts", "inference,data", "--threads", "1", "--matmul-size", "256",
+        ["--configs", "64x64x4x1,64x64x4x1", "--parts", "inference,data", "--threads", "1", "--matmul-size", "256",
          "--override", f"data.root={tmp_path / 'synthetic'}"]
     )
-    result = report["configs"]["64x64x4x1"]
-    assert result["inference"]["views_per_s"] > 0
-    assert "no data to load" in result["data"]["error"] and "make data" in result["data"]["error"]
-    assert "error: no data to load" in capsys.readouterr().err
+    assert list(report["configs"]) == ["64x64x4x1", "64x64x4x1 (2)"]  # each run in its own process
+    for result in report["configs"].values():
+        assert result["size"] == "64x64x4x1" and result["inference"]["views_per_s"] > 0
+        assert "no data to load" in result["data"]["error"] and "make data" in result["data"]["error"]
+    assert capsys.readouterr().err.count("error: no data to load") == 2
