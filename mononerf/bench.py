@@ -559,11 +559,15 @@ def machine(device: torch.device) -> dict:
 
 def table(report: dict) -> str:
     """Human-readable summary of ``report``."""
+    labels = {  # a config's name, with its size where the name is an experiment's: demo 64x64x8x4
+        name: name if name.startswith(r.get("size", name)) else f"{name} {r['size']}" for name, r in report["configs"].items()
+    }
+    col = max([16, *(len(label) + 2 for label in labels.values())])
     lines = [
         f"{report['machine']['device']}, {report['precision']}, {report['machine']['torch_threads']} threads, "
         f"load {report['machine']['loadavg']} -> {report['loadavg_end']}; %matmul against the best matmul "
         f"of the run's start ({report['matmul_flop_per_s'] / 1e9:.0f} GFLOP/s) and the config's own",
-        f"{'config':<16}{'s/step':>9}{'img/s':>8}{'peak MB':>10}{'tensor MB':>10}{'GFLOP':>9}{'%matmul':>9}"
+        f"{'config':<{col}}{'s/step':>9}{'img/s':>8}{'peak MB':>10}{'tensor MB':>10}{'GFLOP':>9}{'%matmul':>9}"
         f"{'depth ms':>10}{'MPI ms':>9}{'views/s':>9}{'clips/s':>9}{'shards':>8}",
     ]
     for name, r in report["configs"].items():
@@ -577,8 +581,7 @@ def table(report: dict) -> str:
             d.get("folders", {}).get("clips_per_s"), d.get("shards", {}).get("clips_per_s"),
         ]
         widths = (9, 8, 10, 10, 9, 9, 10, 9, 9, 9, 8)
-        label = name if r.get("size", name) == name else f"{name} {r['size']}"
-        lines.append(f"{label:<16}" + "".join(_cell(c, w) for c, w in zip(cells, widths)))
+        lines.append(f"{labels[name]:<{col}}" + "".join(_cell(c, w) for c, w in zip(cells, widths)))
         for stage, split in t.get("stages", {}).items():
             lines.append(f"    {stage:<14}{split['forward_ms']:>10.1f} ms fwd{split['backward_ms']:>10.1f} ms bwd{100 * split['share']:>7.1f} %")
         if "renderer" in r:
