@@ -42,7 +42,7 @@ from torch.utils._pytree import tree_leaves
 from torch.utils.flop_counter import FlopCounterMode
 
 from datamodules.shards import ShardDataModule, convert
-from mononerf.config import module_kwargs
+from mononerf.config import IMAGE_SIZE_RULE, module_kwargs, valid_image_size
 from mononerf.geometry.planes import plane_disparities
 from mononerf.rendering.fused import available as fused_renderer_available
 from mononerf.rendering.mpi import MPI, render_target
@@ -80,7 +80,10 @@ class BenchConfig:
             raise argparse.ArgumentTypeError(
                 f"config must look like HxWxDxB (e.g. 256x256x64x4) or name an experiment ({names}), got {text!r}"
             )
-        return cls(*map(int, parts))
+        height, width, planes, batch = map(int, parts)
+        if not valid_image_size(height, width):
+            raise argparse.ArgumentTypeError(f"config {text!r}: H and W must be {IMAGE_SIZE_RULE}")
+        return cls(height, width, planes, batch)
 
     @property
     def size(self) -> str:

@@ -13,6 +13,13 @@ from mononerf.lit.module import MonoNeRFModule
 from mononerf.precision import warn_if_bf16_is_emulated
 
 BACKBONE_STRIDE = 32
+IMAGE_SIZE_RULE = f"positive multiples of {BACKBONE_STRIDE} (the backbone stride), at least {2 * BACKBONE_STRIDE}"
+
+
+def valid_image_size(height: int, width: int) -> bool:
+    """Whether the networks take H x W images: multiples of the backbone stride, and at least two
+    stride-32 cells a side, since the decoder reflection-pads the deepest features by one."""
+    return all(side % BACKBONE_STRIDE == 0 and side >= 2 * BACKBONE_STRIDE for side in (height, width))
 
 
 class ConfigError(ValueError):
@@ -38,8 +45,8 @@ def validate_data(data: DictConfig):
     """Check the ``data`` group (image size, ratio, root)."""
     size = list(data.image_size)
     _require(
-        len(size) == 2 and all(int(s) % BACKBONE_STRIDE == 0 and int(s) > 0 for s in size),
-        f"data.image_size must be [H, W] with positive multiples of {BACKBONE_STRIDE} (the backbone stride), got {size}",
+        len(size) == 2 and valid_image_size(*map(int, size)),
+        f"data.image_size must be [H, W] with {IMAGE_SIZE_RULE}, got {size}",
     )
     ratio = float(data.get("ratio", 1.0))
     _require(0.0 < ratio <= 1.0, f"data.ratio must be in (0, 1], got {ratio}")

@@ -36,6 +36,8 @@ def test_an_experiment_name_benchmarks_that_experiment():
 def test_bad_configs_and_overrides_exit_with_their_message():
     with pytest.raises(SystemExit, match="name an experiment \\(demo, .*got 'dem'"):
         bench.main(["--configs", "dem"])
+    with pytest.raises(SystemExit, match="config '32x32x4x1': H and W must be positive multiples of 32 .* at least 64"):
+        bench.main(["--configs", "64x64x4x1,32x32x4x1"])
     with pytest.raises(SystemExit, match="cannot compose .*model.nonsense"):
         bench.compose_config(bench.BenchConfig.parse("demo"), ["model.nonsense=3"])
 

@@ -24,6 +24,7 @@ def train_config(data_root: Path, *overrides: str):
         ("model.num_scales=5", "model.num_scales must be in 1..4, got 5"),
         ("model.max_bad_steps=0", "model.max_bad_steps must be an integer >= 1, got 0"),
         ("data.image_size=[100,128]", "data.image_size must be [H, W] with positive multiples of 32"),
+        ("data.image_size=[32,64]", "multiples of 32 (the backbone stride), at least 64, got [32, 64]"),
         ("data.ratio=0", "data.ratio must be in (0, 1], got 0.0"),
         ("data.ratio=1.5", "data.ratio must be in (0, 1], got 1.5"),
     ],

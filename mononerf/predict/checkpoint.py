@@ -5,7 +5,7 @@ from pathlib import Path
 
 import torch
 
-from mononerf.config import BACKBONE_STRIDE
+from mononerf.config import IMAGE_SIZE_RULE, valid_image_size
 from mononerf.lit.checkpoint_io import CheckpointError, load_module
 from mononerf.lit.module import MonoNeRFModule
 from mononerf.predict.errors import PredictError
@@ -23,13 +23,13 @@ class Loaded:
 
 
 def working_size(value, where: str) -> tuple[int, int]:
-    """(H, W) from a two-number value; both positive multiples of the backbone stride."""
+    """(H, W) from a two-number value, a size the networks take (``valid_image_size``)."""
     try:
         height, width = (int(v) for v in value)
     except (TypeError, ValueError):
         raise PredictError(f"{where}: expected [H, W], got {value}") from None
-    if min(height, width) <= 0 or height % BACKBONE_STRIDE or width % BACKBONE_STRIDE:
-        raise PredictError(f"{where}: H and W must be positive multiples of {BACKBONE_STRIDE}, got {value}")
+    if not valid_image_size(height, width):
+        raise PredictError(f"{where}: H and W must be {IMAGE_SIZE_RULE}, got {value}")
     return height, width
 
 

@@ -10,6 +10,7 @@ from predict_utils import write_video
 
 from datamodules.re10k import parse_camera_file
 from datamodules.transforms import pixel_intrinsics
+from mononerf.predict.checkpoint import working_size
 from mononerf.predict.errors import PredictError
 from mononerf.predict.inputs import keep_at_rate, read_frames
 from mononerf.predict.intrinsics import choose_intrinsics, fov_intrinsics, parse_intrinsics, working_K
@@ -103,3 +104,12 @@ def test_camera_file_and_field_of_view(shared_data):
         choose_intrinsics("1,1,0.5,0.5", camera_file, 60, (360, 540))
     with pytest.raises(PredictError, match="no RealEstate10K camera line"):
         choose_intrinsics(None, shared_data / "hololens_re10k" / "SOURCES.md", 60, (360, 540))
+
+
+def test_working_size_takes_what_the_networks_take():
+    assert working_size([64, 96], "size=[64, 96]") == (64, 96)
+    for bad in ([60, 64], [32, 64], [0, 64]):
+        with pytest.raises(PredictError, match=r"size=.*: H and W must be positive multiples of 32 .* at least 64, got"):
+            working_size(bad, f"size={bad}")
+    with pytest.raises(PredictError, match="expected \\[H, W\\]"):
+        working_size([64, 64, 64], "size=[64, 64, 64]")
