@@ -50,6 +50,7 @@ from mononerf.precision import warn_if_bf16_is_emulated
 from mononerf.lit.module import MonoNeRFModule
 
 ROOT = Path(__file__).resolve().parents[1]
+EXPERIMENTS = ROOT / "conf" / "experiment"
 DEFAULT_CONFIGS = "256x256x64x4,demo"
 SUBNETS = ("depth_encoder", "pose_encoder", "mpi_decoder")
 STAGES = (*SUBNETS, "renderer", "losses", "optimizer", "other")
@@ -71,12 +72,12 @@ class BenchConfig:
     @classmethod
     def parse(cls, text: str) -> "BenchConfig":
         """``HxWxDxB`` (the default training config at that size) or an experiment's name (its size)."""
-        if (ROOT / "conf" / "experiment" / f"{text}.yaml").is_file():
+        if (EXPERIMENTS / f"{text}.yaml").is_file():
             data, model = (compose_config(None, [f"experiment={text}"])[key] for key in ("data", "model"))
             return cls(*data.image_size, model.num_planes, data.batch_size, experiment=text)
         parts = text.lower().split("x")
         if len(parts) != 4 or not all(p.isdigit() for p in parts):
-            names = ", ".join(sorted(f.stem for f in (ROOT / "conf" / "experiment").glob("*.yaml")))
+            names = ", ".join(sorted(f.stem for f in EXPERIMENTS.glob("*.yaml")))
             raise argparse.ArgumentTypeError(
                 f"config must look like HxWxDxB (e.g. 256x256x64x4) or name an experiment ({names}), got {text!r}"
             )
@@ -688,9 +689,8 @@ def run_config(bc: BenchConfig, args, device: torch.device) -> dict:
         try:
             result["data"] = bench_data(cfg, args.data_batches, args.shards)
         except FileNotFoundError as error:
-            synthetic = "synthetic" in str(cfg.data.root)
-            hint = " (`make data` writes the synthetic rooms of the default data config)" if synthetic else ""
-            result["data"] = {"error": f"no data to load: {error}{hint}"}
+            hint = "`make data` writes the synthetic rooms of the default data config"
+            result["data"] = {"error": f"no data to load: {error} ({hint})"}
     return result
 
 
