@@ -7,7 +7,10 @@ the kernel zero-fills it page by page on first touch. Measured on the 2-core ben
 (docs/benchmarks.md): 136 000 page faults and 0.32 s of system time per novel view against 0.22 s
 of actual work. Serving every allocation from the heap and never trimming it back keeps the pages
 mapped for the next tensor of the same size (the peak resident memory stays that of the largest
-live set; memory is returned to the system when the process ends).
+live set; memory is returned to the system when the process ends). "Never" matters: at 256×256,
+64 planes, batch 4 a training step frees more than 2 GB at the top of the heap at once, and a
+finite threshold (the largest ``mallopt`` takes is 2**31 − 1) gave it back and faulted it in again,
+1.3 million page faults and 8 s of system time per 20 s step; with trimming off, none.
 
 Importing ``mononerf`` applies it (glibc on Linux only; elsewhere nothing changes). Set
 ``MONONERF_SYSTEM_MALLOC=1`` to keep the C library's defaults.
@@ -22,7 +25,7 @@ import sys
 log = logging.getLogger(__name__)
 
 M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4  # mallopt parameters, <malloc.h>
-TRIM_THRESHOLD = 2**31 - 1  # bytes of free memory at the top of the heap kept mapped (mallopt takes an int)
+NEVER_TRIM = -1  # M_TRIM_THRESHOLD of -1 disables trimming (mallopt(3))
 
 
 def keep_freed_memory() -> bool:
@@ -35,7 +38,7 @@ def keep_freed_memory() -> bool:
     except (OSError, AttributeError):  # not glibc (musl has no mallopt)
         return False
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
-    applied = mallopt(M_MMAP_MAX, 0) == 1 and mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1
+    applied = mallopt(M_MMAP_MAX, 0) == 1 and mallopt(M_TRIM_THRESHOLD, NEVER_TRIM) == 1
     if not applied:
         log.warning("mallopt refused the allocator settings; large tensors page-fault on every allocation")
     return applied

@@ -37,3 +37,29 @@ def test_large_allocations_reuse_mapped_pages():
     applied, faults = faults_per_allocation(system_malloc=True)
     assert not applied
     assert faults > 0.5 * pages
+
+
+GIGABYTES_SCRIPT = """
+import ctypes, resource
+import mononerf
+from mononerf.allocator import keep_freed_memory
+libc = ctypes.CDLL("libc.so.6")
+libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, (ctypes.c_size_t,)
+libc.free.argtypes, libc.memset.argtypes = (ctypes.c_void_p,), (ctypes.c_void_p, ctypes.c_int, ctypes.c_size_t)
+size = 5 * 2**29  # 2.5 GB at the top of the heap, freed at once
+for _ in range(2):
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    block = libc.malloc(size)
+    libc.memset(block, 1, size)
+    libc.free(block)
+print(keep_freed_memory(), resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+def test_gigabytes_freed_at_once_stay_mapped():
+    """More than 2 GB freed at the top of the heap at once (as a batch-4 training step at 256², 64 planes
+    does) stays mapped: the largest finite trim threshold ``mallopt`` takes, 2**31 - 1, gives it back."""
+    out = subprocess.run([sys.executable, "-c", GIGABYTES_SCRIPT], capture_output=True, text=True, check=True)
+    applied, faults = out.stdout.split()
+    assert applied == "True"
+    assert int(faults) < 0.01 * 5 * 2**29 / os.sysconf("SC_PAGE_SIZE")
