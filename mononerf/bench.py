@@ -361,7 +361,10 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
     step = TrainStep(module, optimizer, batch, args.precision, cfg.trainer.get("gradient_clip_val"))
     reset_peak_memory(device)
     matmul = [reference_matmul(args, device)]
-    times = timed(step, args.steps, args.warmup, device)
+    timed(step, 0, args.warmup, device)
+    before = resource.getrusage(resource.RUSAGE_SELF)
+    times = timed(step, args.steps, 0, device)
+    after = resource.getrusage(resource.RUSAGE_SELF)
     matmul.append(reference_matmul(args, device))
     seconds = statistics.median(times)
     result = {
@@ -372,6 +375,9 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
     }
     if device.type == "cpu":  # what a GPU would hold: CUDA's max_memory_allocated counts live tensors
         result["tensor_peak_mb"] = round(tensor_peak_mb(step), 1)
+        # the kernel's share of a step: mapping and zero-filling pages the allocator gave back
+        result["page_faults_per_step"] = round((after.ru_minflt - before.ru_minflt) / len(times))
+        result["system_s_per_step"] = round((after.ru_stime - before.ru_stime) / len(times), 3)
     if not args.no_profile:
         result["stages"] = stage_breakdown(step)
     if not args.no_flops:
@@ -586,6 +592,8 @@ def table(report: dict) -> str:
         ]
         widths = (9, 8, 10, 10, 9, 9, 10, 9, 9, 9, 8)
         lines.append(f"{labels[name]:<{col}}" + "".join(_cell(c, w) for c, w in zip(cells, widths)))
+        if "page_faults_per_step" in t:
+            lines.append(f"    {t['page_faults_per_step']} page faults and {t['system_s_per_step']} s of system time per step")
         for stage, split in t.get("stages", {}).items():
             lines.append(f"    {stage:<14}{split['forward_ms']:>10.1f} ms fwd{split['backward_ms']:>10.1f} ms bwd{100 * split['share']:>7.1f} %")
         if "renderer" in r:
@@ -615,6 +623,12 @@ def _cell(value, width: int) -> str:
     return f"{value:>{width}.3g}" if isinstance(value, float) else f"{value:>{width}}"
 
 
+def positive_int(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return int(text)
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m mononerf.bench", description=__doc__.split("\n\n")[0])
     p.add_argument(
@@ -622,14 +636,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="comma-separated HxWxDxB (height, width, planes, batch) or experiment names (demo: the CPU demo); "
         "a repeated config is measured again and reported as 'NAME (2)', ...",
     )
-    p.add_argument("--steps", type=int, default=5, help="timed training steps per config (median reported)")
+    p.add_argument("--steps", type=positive_int, default=5, help="timed training steps per config (median reported)")
     p.add_argument("--warmup", type=int, default=2, help="untimed steps before timing")
     p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32", help="bf16: autocast as trainer.precision=bf16-mixed")
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: OMP_NUM_THREADS or all cores)")
     p.add_argument("--override", action="append", default=[], help="Hydra override, e.g. model.mpi_decoder.plane_chunk=8")
     p.add_argument("--parts", default="train,inference,renderer,data", help="any of train, inference, renderer, data")
-    p.add_argument("--data-batches", type=int, default=10, help="timed batches of the data benchmark")
+    p.add_argument("--data-batches", type=positive_int, default=10, help="timed batches of the data benchmark")
     p.add_argument("--shards", type=Path, default=None, help="shards of the same data (default: convert into a temporary folder)")
     p.add_argument("--matmul-size", type=int, default=None, help="side of the reference matmul (CPU 2048, GPU 8192)")
     p.add_argument("--memory-limit-gb", type=float, default=None, help="address-space limit; a config over it reports an error")

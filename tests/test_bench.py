@@ -14,6 +14,7 @@ def test_bench_reports_every_part_and_the_bf16_deviation(capsys):
     train, inference, renderer = result["train"], result["inference"], result["renderer"]
     assert train["step_s"] > 0 and train["peak_memory_mb"] > 0
     assert 0 < train["tensor_peak_mb"] < train["peak_memory_mb"]
+    assert train["page_faults_per_step"] >= 0 and train["system_s_per_step"] >= 0
     assert train["flops"]["total"] > 0 and 0 < train["flop_ratio_to_matmul"]
     assert inference["views_per_s"] > 0 and inference["mpi_build_ms"] > 0
     assert renderer["bandwidth_bound_ms"] > 0 and renderer["ratio_to_bound"] > 0
@@ -33,13 +34,16 @@ def test_an_experiment_name_benchmarks_that_experiment():
     assert bench.compose_config(bench.BenchConfig.parse("64x64x8x4"), []).model.num_scales == 4
 
 
-def test_bad_configs_and_overrides_exit_with_their_message():
+def test_bad_configs_and_overrides_exit_with_their_message(capsys):
     with pytest.raises(SystemExit, match="name an experiment \\(demo, .*got 'dem'"):
         bench.main(["--configs", "dem"])
     with pytest.raises(SystemExit, match="config '32x32x4x1': H and W must be positive multiples of 32 .* at least 64"):
         bench.main(["--configs", "64x64x4x1,32x32x4x1"])
     with pytest.raises(SystemExit, match="cannot compose .*model.nonsense"):
         bench.compose_config(bench.BenchConfig.parse("demo"), ["model.nonsense=3"])
+    with pytest.raises(SystemExit):  # argparse's one line, not an empty median after the run
+        bench.main(["--steps", "0"])
+    assert "argument --steps: must be a positive integer, got '0'" in capsys.readouterr().err
 
 
 def test_missing_data_is_reported_with_the_other_figures_and_repeats_are_kept(tmp_path, capsys):
