@@ -10,7 +10,7 @@ mapped for the next tensor of the same size (the peak resident memory stays that
 live set; memory is returned to the system when the process ends). "Never" matters: at 256×256,
 64 planes, batch 4 a training step frees more than 2 GB at the top of the heap at once, and a
 finite threshold (the largest ``mallopt`` takes is 2**31 − 1) gave it back and faulted it in again,
-1.3 million page faults and 8 s of system time per 20 s step; with trimming off, none.
+1.3 million page faults and 8 s of system time per 20 s step; with trimming off, a handful.
 
 Importing ``mononerf`` applies it (glibc on Linux only; elsewhere nothing changes). Set
 ``MONONERF_SYSTEM_MALLOC=1`` to keep the C library's defaults.

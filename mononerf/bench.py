@@ -623,10 +623,13 @@ def _cell(value, width: int) -> str:
     return f"{value:>{width}.3g}" if isinstance(value, float) else f"{value:>{width}}"
 
 
-def positive_int(text: str) -> int:
-    if not text.isdigit() or int(text) < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return int(text)
+def count(minimum: int):
+    """argparse type: a whole number of at least ``minimum``."""
+    def parse(text: str) -> int:
+        if not text.isdigit() or int(text) < minimum:
+            raise argparse.ArgumentTypeError(f"must be a whole number of at least {minimum}, got {text!r}")
+        return int(text)
+    return parse
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -636,14 +639,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="comma-separated HxWxDxB (height, width, planes, batch) or experiment names (demo: the CPU demo); "
         "a repeated config is measured again and reported as 'NAME (2)', ...",
     )
-    p.add_argument("--steps", type=positive_int, default=5, help="timed training steps per config (median reported)")
-    p.add_argument("--warmup", type=int, default=2, help="untimed steps before timing")
+    p.add_argument("--steps", type=count(1), default=5, help="timed training steps per config (median reported)")
+    p.add_argument("--warmup", type=count(0), default=2, help="untimed steps before timing")
     p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32", help="bf16: autocast as trainer.precision=bf16-mixed")
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: OMP_NUM_THREADS or all cores)")
     p.add_argument("--override", action="append", default=[], help="Hydra override, e.g. model.mpi_decoder.plane_chunk=8")
     p.add_argument("--parts", default="train,inference,renderer,data", help="any of train, inference, renderer, data")
-    p.add_argument("--data-batches", type=positive_int, default=10, help="timed batches of the data benchmark")
+    p.add_argument("--data-batches", type=count(1), default=10, help="timed batches of the data benchmark")
     p.add_argument("--shards", type=Path, default=None, help="shards of the same data (default: convert into a temporary folder)")
     p.add_argument("--matmul-size", type=int, default=None, help="side of the reference matmul (CPU 2048, GPU 8192)")
     p.add_argument("--memory-limit-gb", type=float, default=None, help="address-space limit; a config over it reports an error")

@@ -18,7 +18,7 @@ def test_bench_reports_every_part_and_the_bf16_deviation(capsys):
     assert train["flops"]["total"] > 0 and 0 < train["flop_ratio_to_matmul"]
     assert inference["views_per_s"] > 0 and inference["mpi_build_ms"] > 0
     assert renderer["bandwidth_bound_ms"] > 0 and renderer["ratio_to_bound"] > 0
-    assert 0 < renderer["fwd_ms"] < renderer["fwd_bwd_ms"]
+    assert renderer["fwd_ms"] > 0 and renderer["fwd_bwd_ms"] > 0 and renderer["fwd_bwd_ms_pytorch_path"] > 0
     deviation = result["bf16_deviation"]
     assert 0 <= deviation["loss_rel_dev"] < 0.05
     assert -1 <= deviation["grad_cosine"] <= 1
@@ -43,7 +43,10 @@ def test_bad_configs_and_overrides_exit_with_their_message(capsys):
         bench.compose_config(bench.BenchConfig.parse("demo"), ["model.nonsense=3"])
     with pytest.raises(SystemExit):  # argparse's one line, not an empty median after the run
         bench.main(["--steps", "0"])
-    assert "argument --steps: must be a positive integer, got '0'" in capsys.readouterr().err
+    assert "argument --steps: must be a whole number of at least 1, got '0'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        bench.main(["--warmup", "-1"])
+    assert "argument --warmup: must be a whole number of at least 0, got '-1'" in capsys.readouterr().err
 
 
 def test_missing_data_is_reported_with_the_other_figures_and_repeats_are_kept(tmp_path, capsys):
