@@ -6,11 +6,12 @@ rendered view or a training step allocates dozens of such tensors: each one is m
 the kernel zero-fills it page by page on first touch. Measured on the 2-core benchmark machine
 (docs/benchmarks.md): 136 000 page faults and 0.32 s of system time per novel view against 0.22 s
 of actual work. Serving every allocation from the heap and never trimming it back keeps the pages
-mapped for the next tensor of the same size (the peak resident memory stays that of the largest
-live set; memory is returned to the system when the process ends). "Never" matters: at 256×256,
+mapped for the next tensor of the same size (the resident memory grows to what the largest live
+set needs, fragmentation included, and stays there until the process ends). "Never" matters: at 256×256,
 64 planes, batch 4 a training step frees more than 2 GB at the top of the heap at once, and a
 finite threshold (the largest ``mallopt`` takes is 2**31 − 1) gave it back and faulted it in again,
-1.3 million page faults and 8 s of system time per 20 s step; with trimming off, a handful.
+up to 1.3 million page faults and 6–13 s of system time per 20–26 s step; with trimming off, a
+handful per step once the heap has grown to its size (within the first few steps).
 
 Importing ``mononerf`` applies it (glibc on Linux only; elsewhere nothing changes). Set
 ``MONONERF_SYSTEM_MALLOC=1`` to keep the C library's defaults.

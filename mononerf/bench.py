@@ -362,9 +362,13 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
     reset_peak_memory(device)
     matmul = [reference_matmul(args, device)]
     timed(step, 0, args.warmup, device)
-    before = resource.getrusage(resource.RUSAGE_SELF)
-    times = timed(step, args.steps, 0, device)
-    after = resource.getrusage(resource.RUSAGE_SELF)
+    times, faults, system_s = [], [], []  # per timed step; the kernel's share: mapping and zero-filling pages
+    for _ in range(args.steps):
+        before = resource.getrusage(resource.RUSAGE_SELF)
+        times += timed(step, 1, 0, device)
+        after = resource.getrusage(resource.RUSAGE_SELF)
+        faults.append(after.ru_minflt - before.ru_minflt)
+        system_s.append(round(after.ru_stime - before.ru_stime, 3))
     matmul.append(reference_matmul(args, device))
     seconds = statistics.median(times)
     result = {
@@ -375,9 +379,11 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
     }
     if device.type == "cpu":  # what a GPU would hold: CUDA's max_memory_allocated counts live tensors
         result["tensor_peak_mb"] = round(tensor_peak_mb(step), 1)
-        # the kernel's share of a step: mapping and zero-filling pages the allocator gave back
-        result["page_faults_per_step"] = round((after.ru_minflt - before.ru_minflt) / len(times))
-        result["system_s_per_step"] = round((after.ru_stime - before.ru_stime) / len(times), 3)
+        # medians, as the step time; the lists show a heap still growing after the warm-up
+        result["page_faults_per_step"] = round(statistics.median(faults))
+        result["page_faults_all"] = faults
+        result["system_s_per_step"] = statistics.median(system_s)
+        result["system_s_all"] = system_s
     if not args.no_profile:
         result["stages"] = stage_breakdown(step)
     if not args.no_flops:
@@ -593,7 +599,10 @@ def table(report: dict) -> str:
         widths = (9, 8, 10, 10, 9, 9, 10, 9, 9, 9, 8)
         lines.append(f"{labels[name]:<{col}}" + "".join(_cell(c, w) for c, w in zip(cells, widths)))
         if "page_faults_per_step" in t:
-            lines.append(f"    {t['page_faults_per_step']} page faults and {t['system_s_per_step']} s of system time per step")
+            lines.append(
+                f"    page faults per timed step {', '.join(map(str, t['page_faults_all']))}; "
+                f"system time {', '.join(map(str, t['system_s_all']))} s"
+            )
         for stage, split in t.get("stages", {}).items():
             lines.append(f"    {stage:<14}{split['forward_ms']:>10.1f} ms fwd{split['backward_ms']:>10.1f} ms bwd{100 * split['share']:>7.1f} %")
         if "renderer" in r:

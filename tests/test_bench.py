@@ -15,6 +15,7 @@ def test_bench_reports_every_part_and_the_bf16_deviation(capsys):
     assert train["step_s"] > 0 and train["peak_memory_mb"] > 0
     assert 0 < train["tensor_peak_mb"] < train["peak_memory_mb"]
     assert train["page_faults_per_step"] >= 0 and train["system_s_per_step"] >= 0
+    assert len(train["page_faults_all"]) == len(train["system_s_all"]) == len(train["step_s_all"]) == 1
     assert train["flops"]["total"] > 0 and 0 < train["flop_ratio_to_matmul"]
     assert inference["views_per_s"] > 0 and inference["mpi_build_ms"] > 0
     assert renderer["bandwidth_bound_ms"] > 0 and renderer["ratio_to_bound"] > 0
