@@ -4,6 +4,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from mononerf import native
+
 
 class ConvBlock(nn.Module):
     """3×3 convolution with reflection padding followed by ELU."""
@@ -13,7 +15,33 @@ class ConvBlock(nn.Module):
         self.conv = nn.Conv2d(in_channels, out_channels, 3, padding=1, padding_mode="reflect")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.elu(conv3x3(x, self.conv.weight, self.conv.bias), inplace=True)
+        return elu_(conv3x3(x, self.conv.weight, self.conv.bias))
+
+
+class _NativeELU(torch.autograd.Function):
+    """In-place ELU through ``mononerf_nn::elu_``; the gradient from the output, as ATen's elu_."""
+
+    @staticmethod
+    def forward(ctx, x):
+        torch.ops.mononerf_nn.elu_(x)
+        ctx.mark_dirty(x)
+        ctx.save_for_backward(x)
+        return x
+
+    @staticmethod
+    def backward(ctx, grad):
+        (y,) = ctx.saved_tensors
+        return torch.ops.aten.elu_backward(grad, 1.0, 1.0, 1.0, True, y)
+
+
+def elu_(x: torch.Tensor) -> torch.Tensor:
+    """``F.elu(x, inplace=True)``. Contiguous or channels-last float32 CPU tensors go through
+    mononerf/native/elu.cpp (ATen's expm1 made the decoder's activations slower than its
+    convolutions on some AVX-512 CPUs); every other tensor, or without the native build, through ATen."""
+    dense = x.is_contiguous() or x.is_contiguous(memory_format=torch.channels_last)
+    if x.device.type == "cpu" and x.dtype == torch.float32 and dense and native.load():
+        return _NativeELU.apply(x) if x.requires_grad and torch.is_grad_enabled() else torch.ops.mononerf_nn.elu_(x)
+    return F.elu(x, inplace=True)
 
 
 def pad1(x: torch.Tensor, mode: str = "reflect") -> torch.Tensor:

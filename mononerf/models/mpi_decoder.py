@@ -20,7 +20,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 from torch.utils.checkpoint import checkpoint as checkpointed
 
-from mononerf.models.layers import pad1, positional_encoding, upsample_conv3x3
+from mononerf.models.layers import elu_, pad1, positional_encoding, upsample_conv3x3
 from mononerf.rendering.mpi import MPI
 
 
@@ -50,16 +50,16 @@ class PlaneConditionedConv(nn.Module):
             bias = self.conv.bias  # (Cout,), the same for every plane: the convolution adds it
         s = None if shared is None else F.conv2d(pad1(shared), w_shared)
         if self.upsample:
-            return F.elu(upsample_conv3x3(x, w_plane, bias, None if s is None else pad1(s)), inplace=True)
+            return elu_(upsample_conv3x3(x, w_plane, bias, None if s is None else pad1(s)))
         if x is None:
             out = (bias.to(s.dtype).expand(B * D, -1).view(B, D, -1, 1, 1) + s[:, None]).flatten(0, 1)
-            return F.elu(out, inplace=True)
+            return elu_(out)
         out = F.conv2d(x, w_plane, bias if bias.dim() == 1 else None)
         if bias.dim() == 2:
             out.add_(bias.to(out.dtype)[:, :, None, None])
         if s is not None:
             out.view(B, D, *out.shape[1:]).add_(s[:, None])
-        return F.elu(out, inplace=True)
+        return elu_(out)
 
 
 class MPIDecoder(nn.Module):

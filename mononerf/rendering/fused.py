@@ -1,4 +1,4 @@
-"""The fused CPU warp + composite (warp_composite.cpp), built on first use.
+"""The fused CPU warp + composite (mononerf/native/warp_composite.cpp), built on first use.
 
 ``render_target``'s separable path as one C++ loop over blocks of target pixels: the warped planes,
 transmittances and weights are never stored, and the backward pass recomputes them block by block.
@@ -6,59 +6,24 @@ PyTorch has no such operator (``grid_sample`` followed by compositing writes and
 warped stack, and its backward scatters through a second stack), so it is written here, with its
 own backward, and checked against the PyTorch path in tests/geometry/test_fused_render.py.
 
-The extension is compiled with the C++ compiler and ninja on first use (about a minute; cached in
-torch's extension folder under a name that includes a hash of the CPU model and its instruction
-set, since it is built for the CPU it runs on: nodes of a cluster sharing one home directory each
-get their own build). Without autograd it also renders planes stored pixel-major, (B, D, H, W, 4)
-RGBσ per pixel (``forward_pixel_major``). ``available()`` is False (and the renderer uses the
-PyTorch path, with one warning) when it cannot be built or when ``MONONERF_FUSED_RENDER=0``.
+``mononerf.native`` compiles it for this CPU on first use. Without autograd it also renders planes
+stored pixel-major, (B, D, H, W, 4) RGBσ per pixel (``forward_pixel_major``). ``available()`` is
+False (and the renderer uses the PyTorch path, with one warning) when it cannot be built or when
+``MONONERF_FUSED_RENDER=0``.
 """
 
-import hashlib
-import logging
 import os
-import platform
 from functools import cache
-from pathlib import Path
 
 import torch
 
-log = logging.getLogger(__name__)
-SOURCE = Path(__file__).with_name("warp_composite.cpp")
-
-
-def cpu_tag() -> str:
-    """8 hex digits identifying this CPU's model and instruction-set flags (the build uses -march=native)."""
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        lines = []
-    keys = ("model name", "flags", "Features", "CPU part")
-    first = {key: next((line for line in lines if line.startswith(key)), "") for key in keys}
-    text = "|".join([platform.machine(), platform.processor(), *first.values()])
-    return hashlib.sha1(text.encode()).hexdigest()[:8]
+from mononerf import native
 
 
 @cache
 def available() -> bool:
     """Whether the fused kernel is enabled and built (builds it on the first call)."""
-    if os.environ.get("MONONERF_FUSED_RENDER", "1") == "0":
-        return False
-    try:
-        from torch.utils.cpp_extension import load
-
-        load(
-            name=f"mononerf_render_{cpu_tag()}",
-            sources=[str(SOURCE)],
-            extra_cflags=["-O3", "-march=native", "-fopenmp"],
-            extra_ldflags=["-fopenmp"],
-            is_python_module=False,
-            verbose=False,
-        )
-    except Exception as error:  # no compiler or ninja: the PyTorch path renders the same
-        log.warning("fused CPU renderer unavailable (%s: %s); using the PyTorch renderer", type(error).__name__, error)
-        return False
-    return True
+    return os.environ.get("MONONERF_FUSED_RENDER", "1") != "0" and native.load()
 
 
 def pixel_major_is_vectorised() -> bool:

@@ -43,6 +43,8 @@
 #include <tuple>
 #include <type_traits>
 #include <vector>
+
+#include "simd_exp.h"
 #if defined(__AVX2__)  // also defined where AVX-512 is
 #include <immintrin.h>
 #endif
@@ -67,27 +69,9 @@ inline V splat(typename std::remove_reference<decltype(V{}[0])>::type x) {
   return V{} + x;
 }
 
-// exp(x) for log_t_min ≤ x ≤ 0: float by range reduction and the Cephes expf polynomial (within
-// 2 ulp of std::exp), so it vectorises; double through std::exp per lane.
-inline Simd<float>::V exp_nonpositive(Simd<float>::V x) {
-  typedef Simd<float>::V V;
-  typedef Simd<float>::I I;
-  const V t = x * 1.44269504088896341f + 0.5f;
-  I n = __builtin_convertvector(t, I);    // truncation toward 0 ...
-  n += __builtin_convertvector(n, V) > t;  // ... to floor (a true comparison is −1)
-  const V nf = __builtin_convertvector(n, V);
-  const V r = x - nf * 0.693359375f + nf * 2.12194440e-4f;
-  V p = r * 1.9875691500e-4f + 1.3981999507e-3f;
-  p = p * r + 8.3334519073e-3f;
-  p = p * r + 4.1665795894e-2f;
-  p = p * r + 1.6666665459e-1f;
-  p = p * r + 5.0000001201e-1f;
-  p = p * r * r + r + 1.0f;
-  const I bits = (n + 127) << 23;
-  V two_n;
-  std::memcpy(&two_n, &bits, sizeof two_n);
-  return p * two_n;
-}
+// exp(x) for log_t_min ≤ x ≤ 0: float through simd_exp.h (within 2 ulp of std::exp), so it
+// vectorises; double through std::exp per lane.
+inline Simd<float>::V exp_nonpositive(Simd<float>::V x) { return mononerf::exp<Simd<float>::V, Simd<float>::I>(x); }
 inline Simd<double>::V exp_nonpositive(Simd<double>::V x) {
   for (int l = 0; l < Simd<double>::L; ++l) x[l] = std::exp(x[l]);
   return x;

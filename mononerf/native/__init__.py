@@ -1,0 +1,56 @@
+"""The package's C++ CPU operators, compiled for this CPU on first use.
+
+- ``warp_composite.cpp``: the fused warp + composite of an MPI into a view, with its backward
+  (``torch.ops.mononerf_render``; Python side in ``mononerf/rendering/fused.py``);
+- ``elu.cpp``: the decoder's in-place ELU (``torch.ops.mononerf_nn.elu_``; ``mononerf/models/layers.py``);
+- ``simd_exp.h``: the vectorised exp / expm1 both use.
+
+They are compiled together with the C++ compiler and ninja (about a minute; cached in torch's
+extension folder under a name that includes a hash of the CPU model and its instruction set, since
+the build uses ``-march=native``: nodes of a cluster sharing one home directory each get their own
+build). Where they cannot be built, ``load()`` is False, one warning says why, and the callers use
+their PyTorch equivalents.
+"""
+
+import hashlib
+import logging
+import platform
+from functools import cache
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+HERE = Path(__file__).parent
+SOURCES = (HERE / "warp_composite.cpp", HERE / "elu.cpp")
+
+
+def cpu_tag() -> str:
+    """8 hex digits identifying this CPU's model and instruction-set flags."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    keys = ("model name", "flags", "Features", "CPU part")
+    first = {key: next((line for line in lines if line.startswith(key)), "") for key in keys}
+    text = "|".join([platform.machine(), platform.processor(), *first.values()])
+    return hashlib.sha1(text.encode()).hexdigest()[:8]
+
+
+@cache
+def load() -> bool:
+    """Whether the operators are built and registered (builds them on the first call)."""
+    try:
+        from torch.utils.cpp_extension import load as build
+
+        build(
+            name=f"mononerf_native_{cpu_tag()}",
+            sources=[str(source) for source in SOURCES],
+            extra_include_paths=[str(HERE)],
+            extra_cflags=["-O3", "-march=native", "-fopenmp"],
+            extra_ldflags=["-fopenmp"],
+            is_python_module=False,
+            verbose=False,
+        )
+    except Exception as error:  # no compiler or ninja
+        log.warning("C++ CPU operators unavailable (%s: %s); using the PyTorch equivalents", type(error).__name__, error)
+        return False
+    return True
