@@ -24,11 +24,16 @@ def test_native_elu_matches_aten_within_two_ulp():
     assert torch.signbit(out[3])  # −0 stays −0, as in ATen
 
 
+@pytest.mark.parametrize("grad_format", [torch.contiguous_format, torch.channels_last, "expanded"])
 @pytest.mark.parametrize("memory_format", [torch.contiguous_format, torch.channels_last])
-def test_elu_in_place_with_its_gradient(memory_format):
-    """A 3×5×7×9 tensor (945 elements: not a whole number of vectors) in either layout."""
+def test_elu_in_place_with_its_gradient(memory_format, grad_format):
+    """A 3×5×7×9 tensor (945 elements: not a whole number of vectors) in either layout, its
+    gradient in either layout or expanded (a sum's)."""
     base = torch.randn(3, 5, 7, 9).mul(3).to(memory_format=memory_format).requires_grad_()
-    grad = torch.randn(3, 5, 7, 9)
+    if grad_format == "expanded":
+        grad = torch.tensor(0.7).expand(3, 5, 7, 9)
+    else:
+        grad = torch.randn(3, 5, 7, 9).contiguous(memory_format=grad_format)
     ours_in = base * 1.0  # a non-leaf, as a convolution's output
     ours = elu_(ours_in)
     assert ours.data_ptr() == ours_in.data_ptr()  # in place
