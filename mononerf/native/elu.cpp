@@ -3,8 +3,9 @@
 // The MPI decoder applies it after every convolution. ATen's elu_ computes expm1 through its
 // vector library, whose AVX-512 code runs at about 6 ns per element on 2 threads of an AMD Zen 4
 // (1.2 ns with its AVX2 code): about 40 % of the decoder's forward pass there. This loop computes
-// it with simd_exp.h in one pass (0.4–0.6 ns per element), within 2 ulp of std::expm1. NaN stays NaN, −0 stays −0, and
-// x < −87 gives −1 (the float nearest to expm1(x)).
+// it with simd_exp.h in one pass (0.4–0.6 ns per element), within 2 ulp of std::expm1. NaN stays
+// NaN, −0 stays −0, and x < −87 gives −1 (the float nearest to expm1(x)). The gradient stays ATen's
+// elu_backward (layers.py), which runs at the memory's pace.
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 #include <torch/library.h>
