@@ -3,7 +3,7 @@
 - ``warp_composite.cpp``: the fused warp + composite of an MPI into a view, with its backward
   (``torch.ops.mononerf_render``; Python side in ``mononerf/rendering/fused.py``);
 - ``elu.cpp``: the decoder's in-place ELU (``torch.ops.mononerf_nn.elu_``; ``mononerf/models/layers.py``);
-- ``simd_exp.h``: the vectorised exp / expm1 both use.
+- ``simd.h``: what both share, the SIMD vector types and the vectorised exp / expm1.
 
 They are compiled together with the C++ compiler and ninja (about a minute; cached in torch's
 extension folder under a name that includes a hash of the CPU model and its instruction set, since

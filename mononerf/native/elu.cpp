@@ -3,7 +3,7 @@
 // The MPI decoder applies it after every convolution. ATen's elu_ computes expm1 through its
 // vector library, whose AVX-512 code runs at about 6 ns per element on 2 threads of an AMD Zen 4
 // (1.2 ns with its AVX2 code): about 40 % of the decoder's forward pass there. This loop computes
-// it with simd_exp.h in one pass (0.4–0.6 ns per element), within 2 ulp of std::expm1. NaN stays
+// it with simd.h in one pass (0.4–0.6 ns per element), within 2 ulp of std::expm1. NaN stays
 // NaN, −0 stays −0, and x < −87 gives −1 (the float nearest to expm1(x)). The gradient stays ATen's
 // elu_backward (layers.py), which runs at the memory's pace.
 #include <ATen/ATen.h>
@@ -14,22 +14,16 @@
 #include <cstdint>
 #include <cstring>
 
-#include "simd_exp.h"
+#include "simd.h"
 
 namespace {
 
-#if defined(__AVX512F__)
-constexpr int bytes = 64;  // the registers' width: wider vectors spill
-#else
-constexpr int bytes = 32;
-#endif
-constexpr int L = bytes / sizeof(float);
-typedef float V __attribute__((vector_size(bytes)));
-typedef int32_t I __attribute__((vector_size(bytes)));
+constexpr int L = mononerf::Simd<float>::L;
+typedef mononerf::Simd<float>::V V;
 
 inline V elu(V x) {
   const V lowest = V{} - 87.0f, zero{};
-  const V negative = mononerf::expm1<V, I>(x < lowest ? lowest : (x > zero ? zero : x));
+  const V negative = mononerf::expm1(x < lowest ? lowest : (x > zero ? zero : x));
   return x >= zero || x != x ? x : negative;  // x itself for x ≥ 0 (−0 included) and NaN
 }
 

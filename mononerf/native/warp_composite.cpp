@@ -44,34 +44,23 @@
 #include <type_traits>
 #include <vector>
 
-#include "simd_exp.h"
+#include "simd.h"
 #if defined(__AVX2__)  // also defined where AVX-512 is
 #include <immintrin.h>
 #endif
 
 namespace {
 
-// A vector of pixels: Simd<scalar_t>::L lanes of scalar_t (V) and of int32 pixel offsets (I).
-template <typename scalar_t>
-struct Simd {
-#if defined(__AVX512F__)
-  static constexpr int bytes = 64;
-#else
-  static constexpr int bytes = 32;
-#endif
-  static constexpr int L = bytes / sizeof(scalar_t);
-  typedef scalar_t V __attribute__((vector_size(bytes)));
-  typedef int32_t I __attribute__((vector_size(4 * L)));
-};
+using mononerf::Simd;  // a vector of pixels: L lanes of scalar_t (V) and of int32 pixel offsets (I)
 
 template <typename V>
 inline V splat(typename std::remove_reference<decltype(V{}[0])>::type x) {
   return V{} + x;
 }
 
-// exp(x) for log_t_min ≤ x ≤ 0: float through simd_exp.h (within 2 ulp of std::exp), so it
+// exp(x) for log_t_min ≤ x ≤ 0: float through simd.h (within 2 ulp of std::exp), so it
 // vectorises; double through std::exp per lane.
-inline Simd<float>::V exp_nonpositive(Simd<float>::V x) { return mononerf::exp<Simd<float>::V, Simd<float>::I>(x); }
+inline Simd<float>::V exp_nonpositive(Simd<float>::V x) { return mononerf::exp(x); }
 inline Simd<double>::V exp_nonpositive(Simd<double>::V x) {
   for (int l = 0; l < Simd<double>::L; ++l) x[l] = std::exp(x[l]);
   return x;
