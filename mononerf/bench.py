@@ -479,7 +479,10 @@ def bench_renderer(bc: BenchConfig, args, device: torch.device) -> dict:
     ``B·D·4·H·W`` floats) at the measured copy bandwidth. Times the default path (the fused kernel
     on the CPU) and the PyTorch path (``grid_sample`` + ``composite_separable``), and the default
     path's forward alone (no autograd). Each backward writes fresh plane gradients
-    (``torch.autograd.grad``), as in training, where the planes are not leaves that accumulate."""
+    (``torch.autograd.grad``), as in training, where the planes are not leaves that accumulate.
+    The pose is fixed, as in default training (``model.render_pose_grad=false``: the fused kernel
+    then computes the planes' gradients only); ``fwd_bwd_ms_pose_grad`` times the default path with
+    the pose's gradient too."""
     torch.manual_seed(0)
     B, D, H, W = bc.batch, bc.planes, bc.height, bc.width
     rgb = torch.rand(B, D, 3, H, W, device=device, requires_grad=True)
@@ -489,12 +492,14 @@ def bench_renderer(bc: BenchConfig, args, device: torch.device) -> dict:
     T = torch.eye(4, device=device).repeat(B, 1, 1)
     T[:, :3, 3] = torch.tensor([0.05, -0.02, 0.1], device=device)
 
-    def render(fused: bool) -> dict:
-        return render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, T, fused=fused)
+    T_trained = T.clone().requires_grad_()
 
-    def step(fused: bool):
-        out = render(fused)
-        torch.autograd.grad(out["rgb"].sum() + out["depth"].sum(), (rgb, sigma))
+    def render(fused: bool, pose: torch.Tensor = T) -> dict:
+        return render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, pose, fused=fused)
+
+    def step(fused: bool, pose: torch.Tensor = T):
+        out = render(fused, pose)
+        torch.autograd.grad(out["rgb"].sum() + out["depth"].sum(), (rgb, sigma, *([pose] if pose.requires_grad else [])))
 
     def forward():
         with torch.no_grad():
@@ -502,6 +507,7 @@ def bench_renderer(bc: BenchConfig, args, device: torch.device) -> dict:
 
     repeats = max(args.steps, 3)
     seconds, pytorch_seconds = (statistics.median(timed(lambda: step(f), repeats, 1, device)) for f in (True, False))
+    pose_grad_seconds = statistics.median(timed(lambda: step(True, T_trained), repeats, 1, device))
     forward_seconds = statistics.median(timed(forward, repeats, 1, device))
     bandwidth = copy_bandwidth(device)
     plane_bytes = (rgb.numel() + sigma.numel()) * rgb.element_size()
@@ -510,6 +516,7 @@ def bench_renderer(bc: BenchConfig, args, device: torch.device) -> dict:
         "fused_kernel": device.type == "cpu" and fused_renderer_available(),
         "fwd_bwd_ms": round(1e3 * seconds, 2),
         "fwd_ms": round(1e3 * forward_seconds, 2),
+        "fwd_bwd_ms_pose_grad": round(1e3 * pose_grad_seconds, 2),
         "fwd_bwd_ms_pytorch_path": round(1e3 * pytorch_seconds, 2),
         "copy_gb_per_s": round(bandwidth / 1e9, 2),
         "bandwidth_bound_ms": round(1e3 * bound, 2),
@@ -609,7 +616,7 @@ def table(report: dict) -> str:
             rr = r["renderer"]
             lines.append(
                 f"    renderer fwd+bwd {rr['fwd_bwd_ms']:.1f} ms{' (fused kernel)' if rr['fused_kernel'] else ''} "
-                f"(fwd alone {rr['fwd_ms']:.1f} ms), "
+                f"(fwd alone {rr['fwd_ms']:.1f} ms, with the pose's gradient {rr['fwd_bwd_ms_pose_grad']:.1f} ms), "
                 f"PyTorch path {rr['fwd_bwd_ms_pytorch_path']:.1f} ms; bandwidth bound {rr['bandwidth_bound_ms']:.1f} ms "
                 f"(copy {rr['copy_gb_per_s']:.1f} GB/s): {rr['ratio_to_bound']:.1f}x the bound"
             )

@@ -6,7 +6,8 @@
 // planes nor the weights are ever stored. The backward pass recomputes the samples, runs the
 // compositing gradient back to front, keeping per sample only its weight and the gradient of its σ
 // (the RGB gradients are the weight times the pixel's), and then scatters the sample gradients into
-// the planes one plane per task (no two tasks write the same plane, so no atomics).
+// the planes one plane per task (no two tasks write the same plane, so no atomics). The gradients
+// of the grid and of the per-ray and per-plane factors (the geometry) are computed only on request.
 //
 // Pixels are processed in SIMD vectors (GCC/Clang vector extensions) of the target's register
 // width: 64 bytes (16 floats or 8 doubles) with AVX-512, 32 bytes otherwise (wider vectors than the
@@ -611,7 +612,9 @@ struct Grads {
 // Gradients of sum(g_rgb * rgb) + sum(g_depth * depth) + sum(g_opacity * opacity). With
 // e_i = g_rgb · c_i + numer_i · dL/d(Σ w numer) and G = dL/dopacity: dL/dT_i = e_i − e_{i−1},
 // dL/dT_D = −e_{D−1} − G, and dL/dτ_j = −Σ_{i>j} dL/dT_i · dT_i/dlogT_i, accumulated far to near.
-template <typename scalar_t>
+// Without `geometry` only the planes' gradients are computed (the grid derivatives of the samples,
+// the per-pixel and the per-plane gradients are skipped, and their outputs are not written).
+template <typename scalar_t, bool geometry>
 void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<scalar_t>& gr) {
   typedef typename Simd<scalar_t>::V V;
   constexpr int L = Simd<scalar_t>::L;
@@ -621,8 +624,8 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
   // near, into gr.samples, the per-pixel gradients and per-task partial sums of the per-plane ones.
   const auto sample_block = [&](int64_t b, int64_t vector, int64_t j) { return gr.samples + ((b * s.vectors + vector) * D + j) * 2 * L; };
   at::parallel_for(0, s.B * s.vectors, 1, [&](int64_t begin, int64_t end) {
-    // per plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and their grid derivatives
-    std::vector<V> T(D + 1), T_grad(D + 1), c(4 * D), cx(4 * D), cy(4 * D);
+    // per plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and (geometry) their grid derivatives
+    std::vector<V> T(D + 1), T_grad(D + 1), c(4 * D), cx(geometry ? 4 * D : 0), cy(geometry ? 4 * D : 0);
     for (int64_t task = begin; task < end; ++task) {
       const Pixels<scalar_t> px(s, in, task / s.vectors, (task % s.vectors) * L);
       const int64_t b = px.b, p0 = px.p0;
@@ -634,7 +637,13 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
       T[0] = splat<V>(1);
       for (int64_t j = 0; j < D; ++j) {
         const Taps<scalar_t> taps = px.sampling_taps(j);
-        for (int ch = 0; ch < 4; ++ch) taps.sample(px.channel(j, ch), c[4 * j + ch], cx[4 * j + ch], cy[4 * j + ch]);
+        for (int ch = 0; ch < 4; ++ch) {
+          if constexpr (geometry) {
+            taps.sample(px.channel(j, ch), c[4 * j + ch], cx[4 * j + ch], cy[4 * j + ch]);
+          } else {
+            c[4 * j + ch] = taps.value(px.channel(j, ch));
+          }
+        }
         log_t -= c[4 * j + 3] * px.delta(j);
         T[j + 1] = px.transmittance(log_t);
         T_grad[j + 1] = log_t < in.log_t_min ? V{} : T[j + 1];
@@ -646,9 +655,9 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
       const V depth = weighted_numer / denom / op_c;
       const V g_wn = g_depth / (denom * op_c);  // dL/d(Σ w numer)
       const V g_op = lanes(gr.opacity + b * HW, p0, HW) + (op > in.eps ? -g_depth * depth / op_c : V{});
-      store(gr.denom + b * HW + p0, -g_depth * depth / denom, n);
+      if constexpr (geometry) store(gr.denom + b * HW + p0, -g_depth * depth / denom, n);
 
-      scalar_t* partial = gr.plane_partials + task * 2 * D;  // dL/dgaps, then dL/dnumer
+      scalar_t* partial = geometry ? gr.plane_partials + task * 2 * D : nullptr;  // dL/dgaps, then dL/dnumer
       V suffix{}, e_next{}, g_scale{}, gux{}, guy{}, gvx{}, gvy{};
       for (int64_t j = D - 1; j >= 0; --j) {
         const bool last = j == D - 1;
@@ -659,33 +668,37 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
         e_next = e;
         const V g_tau = -suffix, w = T[j] - T[j + 1];
         const V g_sample[4] = {w * gr_r, w * gr_g, w * gr_b, g_tau * px.delta(j)};
-        scalar_t g_gap = 0, g_numer = 0;
-        const V g_gap_lanes = valid * g_tau * cj[3] * scale, g_numer_lanes = valid * w * g_wn;
-        for (int l = 0; l < L; ++l) {
-          g_gap += g_gap_lanes[l];
-          g_numer += g_numer_lanes[l];
-        }
-        partial[j] = last ? 0 : g_gap;
-        partial[D + j] = g_numer;
-        g_scale += g_tau * cj[3] * gap;
-        V gx{}, gy{};
-        for (int ch = 0; ch < 4; ++ch) {
-          gx += g_sample[ch] * cx[4 * j + ch];
-          gy += g_sample[ch] * cy[4 * j + ch];
-        }
         scalar_t* block = sample_block(b, p0 / L, j);
         store_streaming(block, w);
         store_streaming(block + L, g_sample[3]);
-        gux += gx;
-        guy += gy;
-        gvx += d * gx;
-        gvy += d * gy;
+        if constexpr (geometry) {
+          scalar_t g_gap = 0, g_numer = 0;
+          const V g_gap_lanes = valid * g_tau * cj[3] * scale, g_numer_lanes = valid * w * g_wn;
+          for (int l = 0; l < L; ++l) {
+            g_gap += g_gap_lanes[l];
+            g_numer += g_numer_lanes[l];
+          }
+          partial[j] = last ? 0 : g_gap;
+          partial[D + j] = g_numer;
+          g_scale += g_tau * cj[3] * gap;
+          V gx{}, gy{};
+          for (int ch = 0; ch < 4; ++ch) {
+            gx += g_sample[ch] * cx[4 * j + ch];
+            gy += g_sample[ch] * cy[4 * j + ch];
+          }
+          gux += gx;
+          guy += gy;
+          gvx += d * gx;
+          gvy += d * gy;
+        }
       }
-      store(gr.scale + b * HW + p0, g_scale, n);
-      store(gr.u + (b * HW + p0) * 2, gux, n, 2, 0);
-      store(gr.u + (b * HW + p0) * 2, guy, n, 2, 1);
-      store(gr.v + (b * HW + p0) * 2, gvx, n, 2, 0);
-      store(gr.v + (b * HW + p0) * 2, gvy, n, 2, 1);
+      if constexpr (geometry) {
+        store(gr.scale + b * HW + p0, g_scale, n);
+        store(gr.u + (b * HW + p0) * 2, gux, n, 2, 0);
+        store(gr.u + (b * HW + p0) * 2, guy, n, 2, 1);
+        store(gr.v + (b * HW + p0) * 2, gvx, n, 2, 0);
+        store(gr.v + (b * HW + p0) * 2, gvy, n, 2, 1);
+      }
     }
 #if defined(__AVX2__)
     _mm_sfence();  // the streaming stores are visible to the scatter pass's threads
@@ -724,20 +737,27 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
 std::vector<at::Tensor> backward(
     const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
     const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, const at::Tensor& g_image,
-    const at::Tensor& g_depth, const at::Tensor& g_opacity, double last_delta, double log_t_min, double eps) {
+    const at::Tensor& g_depth, const at::Tensor& g_opacity, double last_delta, double log_t_min, double eps, bool geometry) {
   const Sizes s = check_inputs(rgb, sigma, u, v, disparity, gaps, scale, numer, denom);
   TORCH_CHECK(g_image.is_contiguous() && g_depth.is_contiguous() && g_opacity.is_contiguous(), "gradients must be contiguous");
-  at::Tensor g_rgb = at::empty_like(rgb), g_sigma = at::empty_like(sigma), g_u = at::empty_like(u), g_v = at::empty_like(v);
-  at::Tensor g_scale = at::empty_like(scale), g_denom = at::empty_like(denom);
-  at::Tensor partials = at::empty({s.B, s.vectors, 2, s.D}, rgb.options());
+  at::Tensor g_rgb = at::empty_like(rgb), g_sigma = at::empty_like(sigma);
+  const auto per_ray = [&](const at::Tensor& x) { return geometry ? at::empty_like(x) : at::Tensor(); };
+  at::Tensor g_u = per_ray(u), g_v = per_ray(v), g_scale = per_ray(scale), g_denom = per_ray(denom);
+  at::Tensor partials = geometry ? at::empty({s.B, s.vectors, 2, s.D}, rgb.options()) : at::Tensor();
   AT_DISPATCH_FLOATING_TYPES(rgb.scalar_type(), "warp_composite_backward", [&] {
+    const auto ptr = [](const at::Tensor& x) { return x.defined() ? x.data_ptr<scalar_t>() : nullptr; };
     const at::Tensor g_samples = at::empty({s.B, s.vectors, s.D, 2, Simd<scalar_t>::L}, rgb.options());
     const Grads<scalar_t> grads{g_image.data_ptr<scalar_t>(), g_depth.data_ptr<scalar_t>(), g_opacity.data_ptr<scalar_t>(),
-                                g_rgb.data_ptr<scalar_t>(), g_sigma.data_ptr<scalar_t>(), g_u.data_ptr<scalar_t>(),
-                                g_v.data_ptr<scalar_t>(), g_scale.data_ptr<scalar_t>(), g_denom.data_ptr<scalar_t>(),
-                                partials.data_ptr<scalar_t>(), g_samples.data_ptr<scalar_t>()};
-    backward_kernel<scalar_t>(s, pointers<scalar_t>(rgb, sigma, at::Tensor(), u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps), grads);
+                                g_rgb.data_ptr<scalar_t>(), g_sigma.data_ptr<scalar_t>(), ptr(g_u), ptr(g_v), ptr(g_scale),
+                                ptr(g_denom), ptr(partials), g_samples.data_ptr<scalar_t>()};
+    const Inputs<scalar_t> in = pointers<scalar_t>(rgb, sigma, at::Tensor(), u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps);
+    if (geometry) {
+      backward_kernel<scalar_t, true>(s, in, grads);
+    } else {
+      backward_kernel<scalar_t, false>(s, in, grads);
+    }
   });
+  if (!geometry) return {g_rgb, g_sigma};
   const at::Tensor per_plane = partials.sum(1);  // (B, 2, D)
   return {g_rgb, g_sigma, g_u, g_v, per_plane.select(1, 0).contiguous(), g_scale, per_plane.select(1, 1).contiguous(), g_denom};
 }

@@ -60,8 +60,10 @@ class WarpComposite(torch.autograd.Function):
     @staticmethod
     def backward(ctx, g_image, g_depth, g_opacity, _):
         grads = [g.contiguous() for g in (g_image, g_depth, g_opacity)]  # unused outputs come as zeros
-        g_rgb, g_sigma, g_u, g_v, g_gaps, g_scale, g_numer, g_denom = torch.ops.mononerf_render.backward(
-            *ctx.saved_tensors, *grads, *ctx.constants
-        )
+        # The rays' and planes' geometry (u, v, gaps, scale, numer, denom) is fixed where the pose is
+        # not trained through the rendering (the default): the kernel then skips its gradients.
+        geometry = any(ctx.needs_input_grad[2:])
+        g_rgb, g_sigma, *g_geometry = torch.ops.mononerf_render.backward(*ctx.saved_tensors, *grads, *ctx.constants, geometry)
+        g_u, g_v, g_gaps, g_scale, g_numer, g_denom = g_geometry if geometry else (None,) * 6
         return g_rgb, g_sigma, g_u, g_v, None, g_gaps, g_scale, g_numer, g_denom, None
 

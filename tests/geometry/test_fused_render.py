@@ -52,16 +52,19 @@ def _poses(twist: torch.Tensor) -> torch.Tensor:
 
 @pytest.mark.parametrize("size", [(13, 15), (24, 70)])
 @pytest.mark.parametrize("dtype, atol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
-def test_fused_render_and_gradients_match_the_pytorch_path(dtype, atol, size):
+@pytest.mark.parametrize("pose_grad", [True, False])
+def test_fused_render_and_gradients_match_the_pytorch_path(dtype, atol, size, pose_grad):
+    """With a trained pose, and with a fixed one (the kernel then computes the planes' gradients only)."""
     rgb, sigma, disparity, K = _scene(dtype, H=size[0], W=size[1])
-    twist = torch.zeros(6, dtype=dtype, requires_grad=True)
+    twist = torch.zeros(6, dtype=dtype, requires_grad=pose_grad)
+    inputs = (rgb, sigma, twist) if pose_grad else (rgb, sigma)
     outputs, grads = [], []
     for use_fused in (True, False):
         out = render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, _poses(twist), fused=use_fused)
         weights = torch.linspace(-1, 1, out["rgb"].numel(), dtype=dtype).view_as(out["rgb"])
         loss = (out["rgb"] * weights).sum() + out["depth"].sum() + 0.5 * out["opacity"].sum()
         outputs.append(out)
-        grads.append(torch.autograd.grad(loss, (rgb, sigma, twist)))
+        grads.append(torch.autograd.grad(loss, inputs))
     fused_out, torch_out = outputs
     assert "weights" not in fused_out and "weights" in torch_out  # the fused kernel ran
     for key in ("rgb", "depth", "opacity", "mask"):
