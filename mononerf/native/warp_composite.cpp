@@ -603,7 +603,7 @@ bool pixel_major_vectorised() {
 template <typename scalar_t>
 struct Grads {
   const scalar_t *rgb, *depth, *opacity;                 // incoming: (B, 3, HW), (B, HW), (B, HW)
-  scalar_t *plane_rgb, *plane_sigma, *u, *v, *scale, *denom, *plane_partials;  // outgoing
+  scalar_t *plane_rgb, *plane_sigma, *u, *v, *scale, *denom, *plane_partials;  // outgoing (u … null without geometry)
   // scratch (B, vectors, D, 2, L): per vector of target pixels and plane, the weight w and dL/dσ of
   // the sample; a vector's planes are contiguous, so pass 1 writes one sequential stream
   scalar_t* samples;
