@@ -2,8 +2,8 @@
 //
 // The same computation as ``render_target``'s separable path in mpi.py (one batched grid_sample
 // with bilinear, border-padded, align_corners=False sampling, then front-to-back compositing in
-// log space), done for a vector of target pixels at a time, plane by plane, so neither the warped
-// planes nor the weights are ever stored. The backward pass recomputes the samples, runs the
+// log space), done for a tile of a few vectors of target pixels at a time, plane by plane, so
+// neither the warped planes nor the weights are ever stored. The backward pass recomputes the samples, runs the
 // compositing gradient back to front, keeping per sample only its weight and the gradient of its σ
 // (the RGB gradients are the weight times the pixel's), and then scatters the sample gradients into
 // the planes one plane per task (no two tasks write the same plane, so no atomics). The gradients
@@ -39,10 +39,12 @@
 #include <torch/library.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <tuple>
 #include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "simd.h"
@@ -510,41 +512,67 @@ struct Pixels {
   V transmittance(V log_t) const { return exp_nonpositive(log_t < in.log_t_min ? splat<V>(in.log_t_min) : log_t); }
 };
 
+// Vectors of target pixels per task of the passes that sample the planes (the forward and the
+// backward's first), which walk the planes once for all of them: each channel plane's rows are
+// then read for 4 vectors in a row instead of 1 (the 256 streams of 64 planes are more than the
+// caches and prefetchers follow well). At 256², 64 planes on the AVX-512 Zen 4 CPU: forward
+// 14.2 → 11.9 ms (batch 1) and 61.8 → 43.1 ms (batch 4), backward 138 → 127 ms (batch 4).
+constexpr int64_t kTile = 4;
+
+// Pixels of vectors v0 … v0+kTile−1 of image b; past the image's last vector, the last again (never stored).
+template <typename scalar_t, size_t... k>
+std::array<Pixels<scalar_t>, sizeof...(k)> pixel_tile(const Sizes& s, const Inputs<scalar_t>& in, int64_t b, int64_t v0, std::index_sequence<k...>) {
+  return {Pixels<scalar_t>(s, in, b, std::min<int64_t>(v0 + k, s.vectors - 1) * Simd<scalar_t>::L)...};
+}
+
 template <typename scalar_t, bool pixel_major>
 void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, scalar_t* depth, scalar_t* opacity, scalar_t* valid) {
   typedef typename Simd<scalar_t>::V V;
-  constexpr int L = Simd<scalar_t>::L;
-  at::parallel_for(0, s.B * s.vectors, 1, [&](int64_t begin, int64_t end) {
+  const int64_t tiles = (s.vectors + kTile - 1) / kTile;  // per image
+  struct Sums {  // of one vector, over the planes so far
+    V log_t{}, t_prev, r{}, g{}, bl{}, weighted_numer{}, planes_inside{};
+  };
+  at::parallel_for(0, s.B * tiles, 1, [&](int64_t begin, int64_t end) {
     for (int64_t task = begin; task < end; ++task) {
-      const Pixels<scalar_t> px(s, in, task / s.vectors, (task % s.vectors) * L);
-      const int64_t b = px.b, p0 = px.p0;
-      V log_t{}, t_prev = splat<V>(1), r{}, g{}, bl{}, weighted_numer{}, planes_inside{};
+      const int64_t b = task / tiles, v0 = (task % tiles) * kTile, count = std::min(kTile, s.vectors - v0);
+      const auto tile = pixel_tile<scalar_t>(s, in, b, v0, std::make_index_sequence<kTile>());
+      Sums sums[kTile];
+      for (Sums& q : sums) q.t_prev = splat<V>(1);
       for (int64_t j = 0; j < s.D; ++j) {
-        V c[4];  // the samples of R, G, B, σ
-        const Taps<scalar_t> taps = pixel_major ? px.taps(j) : px.sampling_taps(j);
-        if constexpr (pixel_major) {
-          taps.pixel_major_values(px.pixel_major_plane(j), c);
-        } else {  // σ first: its transmittance is on the critical path
-          c[3] = taps.value(px.channel(j, 3));
-          for (int ch = 0; ch < 3; ++ch) c[ch] = taps.value(px.channel(j, ch));
+        for (int64_t k = 0; k < count; ++k) {
+          const Pixels<scalar_t>& px = tile[k];
+          Sums& q = sums[k];
+          V c[4];  // the samples of R, G, B, σ
+          const Taps<scalar_t> taps = pixel_major ? px.taps(j) : px.sampling_taps(j);
+          if constexpr (pixel_major) {
+            taps.pixel_major_values(px.pixel_major_plane(j), c);
+          } else {  // σ first: its transmittance is on the critical path
+            c[3] = taps.value(px.channel(j, 3));
+            for (int ch = 0; ch < 3; ++ch) c[ch] = taps.value(px.channel(j, ch));
+          }
+          q.planes_inside += taps.inside;
+          q.log_t -= c[3] * px.delta(j);
+          const V t_next = px.transmittance(q.log_t);
+          const V w = q.t_prev - t_next;
+          q.t_prev = t_next;
+          q.r += w * c[0];
+          q.g += w * c[1];
+          q.bl += w * c[2];
+          q.weighted_numer += w * in.numer[b * s.D + j];
         }
-        planes_inside += taps.inside;
-        log_t -= c[3] * px.delta(j);
-        const V t_next = px.transmittance(log_t);
-        const V w = t_prev - t_next;
-        t_prev = t_next;
-        r += w * c[0];
-        g += w * c[1];
-        bl += w * c[2];
-        weighted_numer += w * in.numer[b * s.D + j];
       }
-      const V op = 1 - t_prev, op_c = op < in.eps ? splat<V>(in.eps) : op;
-      store(rgb + b * 3 * s.HW + p0, r, px.n);
-      store(rgb + (b * 3 + 1) * s.HW + p0, g, px.n);
-      store(rgb + (b * 3 + 2) * s.HW + p0, bl, px.n);
-      store(opacity + b * s.HW + p0, op, px.n);
-      store(valid + b * s.HW + p0, planes_inside, px.n);
-      store(depth + b * s.HW + p0, weighted_numer / px.denom / op_c, px.n);
+      for (int64_t k = 0; k < count; ++k) {
+        const Pixels<scalar_t>& px = tile[k];
+        const Sums& q = sums[k];
+        const int64_t p0 = px.p0;
+        const V op = 1 - q.t_prev, op_c = op < in.eps ? splat<V>(in.eps) : op;
+        store(rgb + b * 3 * s.HW + p0, q.r, px.n);
+        store(rgb + (b * 3 + 1) * s.HW + p0, q.g, px.n);
+        store(rgb + (b * 3 + 2) * s.HW + p0, q.bl, px.n);
+        store(opacity + b * s.HW + p0, op, px.n);
+        store(valid + b * s.HW + p0, q.planes_inside, px.n);
+        store(depth + b * s.HW + p0, q.weighted_numer / px.denom / op_c, px.n);
+      }
     }
   });
 }
@@ -620,84 +648,98 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
   constexpr int L = Simd<scalar_t>::L;
   const int64_t D = s.D, HW = s.HW;
 
-  // 1. Per vector of target pixels: the samples near to far, then the compositing gradient far to
-  // near, into gr.samples, the per-pixel gradients and per-task partial sums of the per-plane ones.
+  // 1. Per tile of target-pixel vectors (kTile, as forward): the samples near to far, then per
+  // vector the compositing gradient far to near, into gr.samples, the per-pixel gradients and
+  // per-vector partial sums of the per-plane ones.
   const auto sample_block = [&](int64_t b, int64_t vector, int64_t j) { return gr.samples + ((b * s.vectors + vector) * D + j) * 2 * L; };
-  at::parallel_for(0, s.B * s.vectors, 1, [&](int64_t begin, int64_t end) {
-    // per plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and (geometry) their grid derivatives
-    std::vector<V> T(D + 1), T_grad(D + 1), c(4 * D), cx(geometry ? 4 * D : 0), cy(geometry ? 4 * D : 0);
+  const int64_t tiles = (s.vectors + kTile - 1) / kTile;  // per image, as in the forward pass
+  at::parallel_for(0, s.B * tiles, 1, [&](int64_t begin, int64_t end) {
+    // per vector of the tile and plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and
+    // (geometry) their grid derivatives
+    const int64_t G = geometry ? 4 * D : 0;
+    std::vector<V> T_tile(kTile * (D + 1)), T_grad_tile(kTile * (D + 1)), c_tile(kTile * 4 * D), cx_tile(kTile * G), cy_tile(kTile * G);
     for (int64_t task = begin; task < end; ++task) {
-      const Pixels<scalar_t> px(s, in, task / s.vectors, (task % s.vectors) * L);
-      const int64_t b = px.b, p0 = px.p0;
-      const int n = px.n;
-      const V scale = px.scale, denom = px.denom;
-      V valid{};
-      for (int l = 0; l < n; ++l) valid[l] = 1;
-      V log_t{}, weighted_numer{};
-      T[0] = splat<V>(1);
-      for (int64_t j = 0; j < D; ++j) {
-        const Taps<scalar_t> taps = px.sampling_taps(j);
-        for (int ch = 0; ch < 4; ++ch) {
-          if constexpr (geometry) {
-            taps.sample(px.channel(j, ch), c[4 * j + ch], cx[4 * j + ch], cy[4 * j + ch]);
-          } else {
-            c[4 * j + ch] = taps.value(px.channel(j, ch));
-          }
-        }
-        log_t -= c[4 * j + 3] * px.delta(j);
-        T[j + 1] = px.transmittance(log_t);
-        T_grad[j + 1] = log_t < in.log_t_min ? V{} : T[j + 1];
-        weighted_numer += (T[j] - T[j + 1]) * in.numer[b * D + j];
-      }
-      const V gr_r = lanes(gr.rgb + b * 3 * HW, p0, HW), gr_g = lanes(gr.rgb + (b * 3 + 1) * HW, p0, HW);
-      const V gr_b = lanes(gr.rgb + (b * 3 + 2) * HW, p0, HW), g_depth = lanes(gr.depth + b * HW, p0, HW);
-      const V op = 1 - T[D], op_c = op < in.eps ? splat<V>(in.eps) : op;
-      const V depth = weighted_numer / denom / op_c;
-      const V g_wn = g_depth / (denom * op_c);  // dL/d(Σ w numer)
-      const V g_op = lanes(gr.opacity + b * HW, p0, HW) + (op > in.eps ? -g_depth * depth / op_c : V{});
-      if constexpr (geometry) store(gr.denom + b * HW + p0, -g_depth * depth / denom, n);
-
-      scalar_t* partial = geometry ? gr.plane_partials + task * 2 * D : nullptr;  // dL/dgaps, then dL/dnumer
-      V suffix{}, e_next{}, g_scale{}, gux{}, guy{}, gvx{}, gvy{};
-      for (int64_t j = D - 1; j >= 0; --j) {
-        const bool last = j == D - 1;
-        const scalar_t numer = in.numer[b * D + j], d = in.disparity[b * D + j], gap = last ? 0 : in.gaps[b * D + j];
-        const V* cj = &c[4 * j];
-        const V e = gr_r * cj[0] + gr_g * cj[1] + gr_b * cj[2] + g_wn * numer;
-        suffix += T_grad[j + 1] * (last ? -e - g_op : e_next - e);  // += dL/dT_{j+1} · dT_{j+1}/dlogT
-        e_next = e;
-        const V g_tau = -suffix, w = T[j] - T[j + 1];
-        const V g_sample[4] = {w * gr_r, w * gr_g, w * gr_b, g_tau * px.delta(j)};
-        scalar_t* block = sample_block(b, p0 / L, j);
-        store_streaming(block, w);
-        store_streaming(block + L, g_sample[3]);
-        if constexpr (geometry) {
-          scalar_t g_gap = 0, g_numer = 0;
-          const V g_gap_lanes = valid * g_tau * cj[3] * scale, g_numer_lanes = valid * w * g_wn;
-          for (int l = 0; l < L; ++l) {
-            g_gap += g_gap_lanes[l];
-            g_numer += g_numer_lanes[l];
-          }
-          partial[j] = last ? 0 : g_gap;
-          partial[D + j] = g_numer;
-          g_scale += g_tau * cj[3] * gap;
-          V gx{}, gy{};
+      const int64_t b = task / tiles, v0 = (task % tiles) * kTile, count = std::min(kTile, s.vectors - v0);
+      const auto tile = pixel_tile<scalar_t>(s, in, b, v0, std::make_index_sequence<kTile>());
+      V log_t[kTile] = {}, weighted_numer[kTile] = {};
+      for (int64_t k = 0; k < count; ++k) T_tile[k * (D + 1)] = splat<V>(1);
+      for (int64_t j = 0; j < D; ++j) {  // the samples, plane by plane for the whole tile
+        for (int64_t k = 0; k < count; ++k) {
+          const Pixels<scalar_t>& px = tile[k];
+          V *T = &T_tile[k * (D + 1)], *T_grad = &T_grad_tile[k * (D + 1)], *c = &c_tile[k * 4 * D];
+          const Taps<scalar_t> taps = px.sampling_taps(j);
           for (int ch = 0; ch < 4; ++ch) {
-            gx += g_sample[ch] * cx[4 * j + ch];
-            gy += g_sample[ch] * cy[4 * j + ch];
+            if constexpr (geometry) {
+              taps.sample(px.channel(j, ch), c[4 * j + ch], cx_tile[k * G + 4 * j + ch], cy_tile[k * G + 4 * j + ch]);
+            } else {
+              c[4 * j + ch] = taps.value(px.channel(j, ch));
+            }
           }
-          gux += gx;
-          guy += gy;
-          gvx += d * gx;
-          gvy += d * gy;
+          log_t[k] -= c[4 * j + 3] * px.delta(j);
+          T[j + 1] = px.transmittance(log_t[k]);
+          T_grad[j + 1] = log_t[k] < in.log_t_min ? V{} : T[j + 1];
+          weighted_numer[k] += (T[j] - T[j + 1]) * in.numer[b * D + j];
         }
       }
-      if constexpr (geometry) {
-        store(gr.scale + b * HW + p0, g_scale, n);
-        store(gr.u + (b * HW + p0) * 2, gux, n, 2, 0);
-        store(gr.u + (b * HW + p0) * 2, guy, n, 2, 1);
-        store(gr.v + (b * HW + p0) * 2, gvx, n, 2, 0);
-        store(gr.v + (b * HW + p0) * 2, gvy, n, 2, 1);
+      for (int64_t k = 0; k < count; ++k) {  // then the compositing gradient, vector by vector
+        const Pixels<scalar_t>& px = tile[k];
+        const int64_t p0 = px.p0;
+        const int n = px.n;
+        const V scale = px.scale, denom = px.denom;
+        const V *T = &T_tile[k * (D + 1)], *T_grad = &T_grad_tile[k * (D + 1)], *c = &c_tile[k * 4 * D];
+        const V *cx = &cx_tile[k * G], *cy = &cy_tile[k * G];
+        V valid{};
+        for (int l = 0; l < n; ++l) valid[l] = 1;
+        const V gr_r = lanes(gr.rgb + b * 3 * HW, p0, HW), gr_g = lanes(gr.rgb + (b * 3 + 1) * HW, p0, HW);
+        const V gr_b = lanes(gr.rgb + (b * 3 + 2) * HW, p0, HW), g_depth = lanes(gr.depth + b * HW, p0, HW);
+        const V op = 1 - T[D], op_c = op < in.eps ? splat<V>(in.eps) : op;
+        const V depth = weighted_numer[k] / denom / op_c;
+        const V g_wn = g_depth / (denom * op_c);  // dL/d(Σ w numer)
+        const V g_op = lanes(gr.opacity + b * HW, p0, HW) + (op > in.eps ? -g_depth * depth / op_c : V{});
+        if constexpr (geometry) store(gr.denom + b * HW + p0, -g_depth * depth / denom, n);
+
+        scalar_t* partial = geometry ? gr.plane_partials + (b * s.vectors + v0 + k) * 2 * D : nullptr;  // dL/dgaps, then dL/dnumer
+        V suffix{}, e_next{}, g_scale{}, gux{}, guy{}, gvx{}, gvy{};
+        for (int64_t j = D - 1; j >= 0; --j) {
+          const bool last = j == D - 1;
+          const scalar_t numer = in.numer[b * D + j], d = in.disparity[b * D + j], gap = last ? 0 : in.gaps[b * D + j];
+          const V* cj = &c[4 * j];
+          const V e = gr_r * cj[0] + gr_g * cj[1] + gr_b * cj[2] + g_wn * numer;
+          suffix += T_grad[j + 1] * (last ? -e - g_op : e_next - e);  // += dL/dT_{j+1} · dT_{j+1}/dlogT
+          e_next = e;
+          const V g_tau = -suffix, w = T[j] - T[j + 1];
+          const V g_sample[4] = {w * gr_r, w * gr_g, w * gr_b, g_tau * px.delta(j)};
+          scalar_t* block = sample_block(b, p0 / L, j);
+          store_streaming(block, w);
+          store_streaming(block + L, g_sample[3]);
+          if constexpr (geometry) {
+            scalar_t g_gap = 0, g_numer = 0;
+            const V g_gap_lanes = valid * g_tau * cj[3] * scale, g_numer_lanes = valid * w * g_wn;
+            for (int l = 0; l < L; ++l) {
+              g_gap += g_gap_lanes[l];
+              g_numer += g_numer_lanes[l];
+            }
+            partial[j] = last ? 0 : g_gap;
+            partial[D + j] = g_numer;
+            g_scale += g_tau * cj[3] * gap;
+            V gx{}, gy{};
+            for (int ch = 0; ch < 4; ++ch) {
+              gx += g_sample[ch] * cx[4 * j + ch];
+              gy += g_sample[ch] * cy[4 * j + ch];
+            }
+            gux += gx;
+            guy += gy;
+            gvx += d * gx;
+            gvy += d * gy;
+          }
+        }
+        if constexpr (geometry) {
+          store(gr.scale + b * HW + p0, g_scale, n);
+          store(gr.u + (b * HW + p0) * 2, gux, n, 2, 0);
+          store(gr.u + (b * HW + p0) * 2, guy, n, 2, 1);
+          store(gr.v + (b * HW + p0) * 2, gvx, n, 2, 0);
+          store(gr.v + (b * HW + p0) * 2, gvy, n, 2, 1);
+        }
       }
     }
 #if defined(__AVX2__)
