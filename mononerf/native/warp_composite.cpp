@@ -518,6 +518,7 @@ struct Pixels {
 // caches and prefetchers follow well). At 256², 64 planes on the AVX-512 Zen 4 CPU: forward
 // 14.2 → 11.9 ms (batch 1) and 61.8 → 43.1 ms (batch 4), backward 138 → 127 ms (batch 4).
 constexpr int64_t kTile = 4;
+inline int64_t tiles_per_image(const Sizes& s) { return (s.vectors + kTile - 1) / kTile; }
 
 // Pixels of vectors v0 … v0+kTile−1 of image b; past the image's last vector, the last again (never stored).
 template <typename scalar_t, size_t... k>
@@ -528,7 +529,7 @@ std::array<Pixels<scalar_t>, sizeof...(k)> pixel_tile(const Sizes& s, const Inpu
 template <typename scalar_t, bool pixel_major>
 void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, scalar_t* depth, scalar_t* opacity, scalar_t* valid) {
   typedef typename Simd<scalar_t>::V V;
-  const int64_t tiles = (s.vectors + kTile - 1) / kTile;  // per image
+  const int64_t tiles = tiles_per_image(s);
   struct Sums {  // of one vector, over the planes so far
     V log_t{}, t_prev, r{}, g{}, bl{}, weighted_numer{}, planes_inside{};
   };
@@ -652,7 +653,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
   // vector the compositing gradient far to near, into gr.samples, the per-pixel gradients and
   // per-vector partial sums of the per-plane ones.
   const auto sample_block = [&](int64_t b, int64_t vector, int64_t j) { return gr.samples + ((b * s.vectors + vector) * D + j) * 2 * L; };
-  const int64_t tiles = (s.vectors + kTile - 1) / kTile;  // per image, as in the forward pass
+  const int64_t tiles = tiles_per_image(s);
   at::parallel_for(0, s.B * tiles, 1, [&](int64_t begin, int64_t end) {
     // per vector of the tile and plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and
     // (geometry) their grid derivatives
