@@ -20,8 +20,8 @@
 // The forward pass also reads planes stored pixel-major, (B, D, H, W, 4) RGBσ per pixel
 // (``forward_pixel_major``, for an MPI rendered into many views): both horizontal neighbours of a tap
 // are then 8 consecutive values, one load per lane and row, and 8 lanes are transposed into channels.
-// It is vectorised for AVX2 without AVX-512 (where it renders about 25% faster than the planar
-// window) and a lane loop elsewhere (``pixel_major_vectorised``).
+// It is vectorised for AVX2 without AVX-512 (where it renders faster than the planar window; the
+// figures are in docs/benchmarks.md) and a lane loop elsewhere (``pixel_major_vectorised``).
 //
 // Shapes (B batch, D planes, HW target = source pixels, all contiguous):
 //   planes rgb (B, D, 3, H, W) and sigma (B, D, 1, H, W); u, v (B, HW, 2): grid_sample
