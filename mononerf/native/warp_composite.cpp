@@ -526,22 +526,35 @@ std::array<Pixels<scalar_t>, sizeof...(k)> pixel_tile(const Sizes& s, const Inpu
   return {Pixels<scalar_t>(s, in, b, std::min<int64_t>(v0 + k, s.vectors - 1) * Simd<scalar_t>::L)...};
 }
 
+// One task of the tiled passes (0 ≤ task < B · tiles_per_image): image b, its vectors v0 … v0+count−1
+// and their Pixels (px has kTile entries; those from count on repeat the last vector).
+template <typename scalar_t>
+struct Tile {
+  int64_t b, v0, count;
+  std::array<Pixels<scalar_t>, kTile> px;
+
+  Tile(const Sizes& s, const Inputs<scalar_t>& in, int64_t task)
+      : b(task / tiles_per_image(s)),
+        v0(task % tiles_per_image(s) * kTile),
+        count(std::min(kTile, s.vectors - v0)),
+        px(pixel_tile<scalar_t>(s, in, b, v0, std::make_index_sequence<kTile>())) {}
+};
+
 template <typename scalar_t, bool pixel_major>
 void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, scalar_t* depth, scalar_t* opacity, scalar_t* valid) {
   typedef typename Simd<scalar_t>::V V;
-  const int64_t tiles = tiles_per_image(s);
   struct Sums {  // of one vector, over the planes so far
     V log_t{}, t_prev, r{}, g{}, bl{}, weighted_numer{}, planes_inside{};
   };
-  at::parallel_for(0, s.B * tiles, 1, [&](int64_t begin, int64_t end) {
+  at::parallel_for(0, s.B * tiles_per_image(s), 1, [&](int64_t begin, int64_t end) {
     for (int64_t task = begin; task < end; ++task) {
-      const int64_t b = task / tiles, v0 = (task % tiles) * kTile, count = std::min(kTile, s.vectors - v0);
-      const auto tile = pixel_tile<scalar_t>(s, in, b, v0, std::make_index_sequence<kTile>());
+      const Tile<scalar_t> tile(s, in, task);
+      const int64_t b = tile.b;
       Sums sums[kTile];
       for (Sums& q : sums) q.t_prev = splat<V>(1);
       for (int64_t j = 0; j < s.D; ++j) {
-        for (int64_t k = 0; k < count; ++k) {
-          const Pixels<scalar_t>& px = tile[k];
+        for (int64_t k = 0; k < tile.count; ++k) {
+          const Pixels<scalar_t>& px = tile.px[k];
           Sums& q = sums[k];
           V c[4];  // the samples of R, G, B, σ
           const Taps<scalar_t> taps = pixel_major ? px.taps(j) : px.sampling_taps(j);
@@ -562,8 +575,8 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
           q.weighted_numer += w * in.numer[b * s.D + j];
         }
       }
-      for (int64_t k = 0; k < count; ++k) {
-        const Pixels<scalar_t>& px = tile[k];
+      for (int64_t k = 0; k < tile.count; ++k) {
+        const Pixels<scalar_t>& px = tile.px[k];
         const Sums& q = sums[k];
         const int64_t p0 = px.p0;
         const V op = 1 - q.t_prev, op_c = op < in.eps ? splat<V>(in.eps) : op;
@@ -653,20 +666,19 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
   // vector the compositing gradient far to near, into gr.samples, the per-pixel gradients and
   // per-vector partial sums of the per-plane ones.
   const auto sample_block = [&](int64_t b, int64_t vector, int64_t j) { return gr.samples + ((b * s.vectors + vector) * D + j) * 2 * L; };
-  const int64_t tiles = tiles_per_image(s);
-  at::parallel_for(0, s.B * tiles, 1, [&](int64_t begin, int64_t end) {
+  at::parallel_for(0, s.B * tiles_per_image(s), 1, [&](int64_t begin, int64_t end) {
     // per vector of the tile and plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and
     // (geometry) their grid derivatives
     const int64_t G = geometry ? 4 * D : 0;
     std::vector<V> T_tile(kTile * (D + 1)), T_grad_tile(kTile * (D + 1)), c_tile(kTile * 4 * D), cx_tile(kTile * G), cy_tile(kTile * G);
     for (int64_t task = begin; task < end; ++task) {
-      const int64_t b = task / tiles, v0 = (task % tiles) * kTile, count = std::min(kTile, s.vectors - v0);
-      const auto tile = pixel_tile<scalar_t>(s, in, b, v0, std::make_index_sequence<kTile>());
+      const Tile<scalar_t> tile(s, in, task);
+      const int64_t b = tile.b;
       V log_t[kTile] = {}, weighted_numer[kTile] = {};
-      for (int64_t k = 0; k < count; ++k) T_tile[k * (D + 1)] = splat<V>(1);
+      for (int64_t k = 0; k < tile.count; ++k) T_tile[k * (D + 1)] = splat<V>(1);
       for (int64_t j = 0; j < D; ++j) {  // the samples, plane by plane for the whole tile
-        for (int64_t k = 0; k < count; ++k) {
-          const Pixels<scalar_t>& px = tile[k];
+        for (int64_t k = 0; k < tile.count; ++k) {
+          const Pixels<scalar_t>& px = tile.px[k];
           V *T = &T_tile[k * (D + 1)], *T_grad = &T_grad_tile[k * (D + 1)], *c = &c_tile[k * 4 * D];
           const Taps<scalar_t> taps = px.sampling_taps(j);
           for (int ch = 0; ch < 4; ++ch) {
@@ -682,8 +694,8 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
           weighted_numer[k] += (T[j] - T[j + 1]) * in.numer[b * D + j];
         }
       }
-      for (int64_t k = 0; k < count; ++k) {  // then the compositing gradient, vector by vector
-        const Pixels<scalar_t>& px = tile[k];
+      for (int64_t k = 0; k < tile.count; ++k) {  // then the compositing gradient, vector by vector
+        const Pixels<scalar_t>& px = tile.px[k];
         const int64_t p0 = px.p0;
         const int n = px.n;
         const V scale = px.scale, denom = px.denom;
@@ -699,7 +711,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
         const V g_op = lanes(gr.opacity + b * HW, p0, HW) + (op > in.eps ? -g_depth * depth / op_c : V{});
         if constexpr (geometry) store(gr.denom + b * HW + p0, -g_depth * depth / denom, n);
 
-        scalar_t* partial = geometry ? gr.plane_partials + (b * s.vectors + v0 + k) * 2 * D : nullptr;  // dL/dgaps, then dL/dnumer
+        scalar_t* partial = geometry ? gr.plane_partials + (b * s.vectors + tile.v0 + k) * 2 * D : nullptr;  // dL/dgaps, then dL/dnumer
         V suffix{}, e_next{}, g_scale{}, gux{}, guy{}, gvx{}, gvy{};
         for (int64_t j = D - 1; j >= 0; --j) {
           const bool last = j == D - 1;
