@@ -16,6 +16,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from mononerf.files import write_atomic
+from mononerf.lit.checkpoint_io import AtomicCheckpointIO
 from mononerf.lit.module import MonoNeRFModule
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -169,3 +170,13 @@ def test_atomic_write_leaves_the_old_file_when_interrupted(tmp_path, monkeypatch
         write_atomic(target, "new" * 1000)
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["results.json"]  # no temporary file left behind
+
+
+def test_checkpoint_save_that_fails_leaves_the_old_checkpoint(tmp_path):
+    target = tmp_path / "last.ckpt"
+    AtomicCheckpointIO().save_checkpoint({"global_step": 1, "weights": torch.arange(1000.0)}, target)
+    with pytest.raises(Exception):  # a lambda cannot be pickled: torch.save fails part-way through the file
+        AtomicCheckpointIO().save_checkpoint({"global_step": 2, "weights": torch.zeros(1000), "bad": lambda: 0}, target)
+    state = torch.load(target, weights_only=False)
+    assert state["global_step"] == 1 and torch.equal(state["weights"], torch.arange(1000.0))
+    assert [p.name for p in tmp_path.iterdir()] == ["last.ckpt"]  # no temporary file left behind

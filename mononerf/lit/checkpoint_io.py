@@ -7,7 +7,6 @@ job killed during it leaves a truncated ``last.ckpt``. Here the temporary file s
 target, so the rename is atomic. Remote URLs keep Lightning's behaviour.
 """
 
-import io
 from pathlib import Path
 from typing import Any, Optional
 
@@ -15,7 +14,7 @@ import torch
 from lightning.fabric.utilities.cloud_io import _is_local_file_protocol
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from mononerf.files import write_atomic
+from mononerf.files import atomic_file
 from mononerf.lit.module import MonoNeRFModule
 
 
@@ -29,10 +28,9 @@ class AtomicCheckpointIO(TorchCheckpointIO):
     def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options: Optional[Any] = None) -> None:
         if not _is_local_file_protocol(path) or storage_options is not None:
             return super().save_checkpoint(checkpoint, path, storage_options)
-        buffer = io.BytesIO()
-        torch.save(checkpoint, buffer)
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        write_atomic(path, buffer.getvalue())
+        with atomic_file(path) as f:  # straight into the file: through a BytesIO it took 2-3x as long
+            torch.save(checkpoint, f)
 
 
 def load_module(path: str | Path, device: torch.device):
