@@ -29,7 +29,7 @@ class AtomicCheckpointIO(TorchCheckpointIO):
         if not _is_local_file_protocol(path) or storage_options is not None:
             return super().save_checkpoint(checkpoint, path, storage_options)
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        with atomic_file(path) as f:  # straight into the file: through a BytesIO it took 2-3x as long
+        with atomic_file(path) as f:  # straight into the file: through an in-memory buffer it took about twice as long
             torch.save(checkpoint, f)
 
 
