@@ -172,6 +172,14 @@ def test_atomic_write_leaves_the_old_file_when_interrupted(tmp_path, monkeypatch
     assert [p.name for p in tmp_path.iterdir()] == ["results.json"]  # no temporary file left behind
 
 
+def test_atomic_write_gives_the_permissions_of_a_plain_write(tmp_path):
+    (tmp_path / "plain.txt").write_text("x")
+    write_atomic(tmp_path / "atomic.txt", "x")
+    AtomicCheckpointIO().save_checkpoint({"global_step": 1}, tmp_path / "last.ckpt")
+    modes = {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir()}
+    assert modes["atomic.txt"] == modes["last.ckpt"] == modes["plain.txt"], modes  # not mkstemp's private 0600
+
+
 def test_checkpoint_save_that_fails_leaves_the_old_checkpoint(tmp_path):
     target = tmp_path / "last.ckpt"
     AtomicCheckpointIO().save_checkpoint({"global_step": 1, "weights": torch.arange(1000.0)}, target)
