@@ -4,6 +4,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DATA := data/synthetic
+# Test processes: the suite waits on subprocesses, imports and disk for much of its time, so two
+# workers on two cores finish it in about three quarters of the time of one.
+TEST_WORKERS ?= 2
+PYTEST := $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal
 
 .PHONY: demo test test-slow data clean-demo
 
@@ -25,7 +29,7 @@ demo: $(DATA)/.complete
 	$(BIN)/python train.py experiment=demo
 
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(PYTEST)
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -m slow
+	$(PYTEST) -m slow
