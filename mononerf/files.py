@@ -3,15 +3,9 @@ renamed over it (a rename within one folder is atomic on POSIX file systems)."""
 
 import contextlib
 import os
-import tempfile
+import secrets
 from pathlib import Path
 from typing import BinaryIO, Iterator
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)  # reading the umask means setting it: set it back at once
-    os.umask(mask)
-    return mask
 
 
 @contextlib.contextmanager
@@ -19,10 +13,12 @@ def atomic_file(path: str | Path) -> Iterator[BinaryIO]:
     """A binary file to write ``path``'s new content into: flushed to disk and renamed over
     ``path`` when the block ends, removed if it raises (readers see the old file or the new one)."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(8)}.tmp")
+    # O_EXCL: a new file of our own; mode 0666 less the umask, the permissions a plain write gives
+    # (tempfile.mkstemp's are always 0600)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "wb") as f:
-            os.fchmod(fd, 0o666 & ~_umask())  # mkstemp's file is private (0600); open() honours the umask
             yield f
             f.flush()
             os.fsync(f.fileno())
