@@ -93,18 +93,23 @@ def test_ground_truth_depth_and_pose_give_near_zero_reprojection(clip_batch):
 
 @pytest.mark.slow
 def test_one_clip_can_be_overfit(clip_batch):
-    """200 CPU steps on one clip: the photometric loss falls below 60 % of its first value (to 36–48 %
-    in our runs) and the rendered targets beat copying the source frame by over 1 dB (by 5 dB)."""
+    """1000 CPU steps on one clip, the learning rate annealed to 0 (cosine) so that the last step's
+    loss is a settled value, not a point of Adam's oscillation at a constant rate (there its L1 swung
+    between 40 % and 28 % of the first from step 350 to 800): the photometric loss falls to under a
+    third and the rendered targets beat copying the source frame."""
     module = small_module(planes=8)
     batch = {k: v[:1] if torch.is_tensor(v) else v for k, v in clip_batch.items()}
     optimizer = torch.optim.Adam(module.parameters(), lr=1e-3)
+    steps = 1000
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, steps)
     first = None
-    for _ in range(200):
+    for _ in range(steps):
         out = module.model(batch)
         terms = module.objective(batch, out)
         optimizer.zero_grad()
         terms["total"].backward()
         optimizer.step()
+        schedule.step()
         first = first if first is not None else float(terms["l1"])
     module.eval()
     with torch.no_grad():
@@ -113,5 +118,5 @@ def test_one_clip_can_be_overfit(clip_batch):
     truth = batch["images"][:, targets].flatten(0, 1)
     copy = batch["images"][:, s].expand_as(truth)
     psnr = lambda a: float(-10 * torch.log10(((a - truth) ** 2).mean()))
-    assert float(terms["l1"]) < 0.6 * first
+    assert float(terms["l1"]) < first / 3
     assert psnr(out["target"][0]["rgb"]) > psnr(copy) + 1.0
