@@ -559,18 +559,29 @@ def bench_data(cfg: DictConfig, batches: int, shards: Path | None = None) -> dic
 
 
 # -- report ----------------------------------------------------------------------------------------
-def _cpu_model() -> str:
+def _cpuinfo() -> dict[str, str]:
+    """The first processor's fields of /proc/cpuinfo (empty where there is none)."""
     info = Path("/proc/cpuinfo")
-    lines = info.read_text().splitlines() if info.exists() else []
-    return next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")), platform.processor())
+    fields: dict[str, str] = {}
+    for line in info.read_text().splitlines() if info.exists() else []:
+        if not line.strip():
+            break
+        key, _, value = line.partition(":")
+        fields[key.strip()] = value.strip()
+    return fields
 
 
 def machine(device: torch.device) -> dict:
-    """Hardware, software and load of this run."""
-    cpu = _cpu_model()
+    """Hardware, software and load of this run. A virtual machine may name its CPU only by vendor
+    ("AMD EPYC"), so its family / model numbers and the instruction set ATen's kernels were picked
+    for (``cpu_capability``: AVX512, AVX2, ...) tell CPU generations apart."""
+    info = _cpuinfo()
+    cpu = info.get("model name") or platform.processor()
     return {
         "device": torch.cuda.get_device_name(device) if device.type == "cuda" else cpu,
         "cpu": cpu,
+        "cpu_family_model": f"{info['cpu family']}/{info['model']}" if "cpu family" in info and "model" in info else None,
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "cpu_count": os.cpu_count(),
         "torch": torch.__version__,
         "python": platform.python_version(),
@@ -580,6 +591,12 @@ def machine(device: torch.device) -> dict:
     }
 
 
+def _cpu_label(m: dict) -> str:
+    """'CPU AVX2 kernels, family/model 25/1' from ``machine()``'s fields (the family where known)."""
+    family_model = f", family/model {m['cpu_family_model']}" if m.get("cpu_family_model") else ""
+    return f"CPU {m['cpu_capability']} kernels{family_model}"
+
+
 def table(report: dict) -> str:
     """Human-readable summary of ``report``."""
     labels = {  # a config's name, with its size where the name is an experiment's: demo 64x64x8x4
@@ -587,7 +604,8 @@ def table(report: dict) -> str:
     }
     col = max([16, *(len(label) + 2 for label in labels.values())])
     lines = [
-        f"{report['machine']['device']}, {report['precision']}, {report['machine']['torch_threads']} threads, "
+        f"{report['machine']['device']} ({_cpu_label(report['machine'])}), {report['precision']}, "
+        f"{report['machine']['torch_threads']} threads, "
         f"load {report['machine']['loadavg']} -> {report['loadavg_end']}; %matmul against the best matmul "
         f"of the run's start ({report['matmul_flop_per_s'] / 1e9:.0f} GFLOP/s) and the config's own",
         f"{'config':<{col}}{'s/step':>9}{'img/s':>8}{'peak MB':>10}{'tensor MB':>10}{'GFLOP':>9}{'%matmul':>9}"

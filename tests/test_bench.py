@@ -25,7 +25,10 @@ def test_bench_reports_every_part_and_the_bf16_deviation(capsys):
     assert 0 <= deviation["loss_rel_dev"] < 0.05
     assert -1 <= deviation["grad_cosine"] <= 1
     assert 0 <= deviation["view_rgb_mean_abs_dev"] < 0.05
-    assert "bf16 vs fp32" in capsys.readouterr().err
+    captured = capsys.readouterr()
+    assert "bf16 vs fp32" in captured.err
+    capability = report["machine"]["cpu_capability"]  # which CPU generation the figures come from
+    assert capability and f"CPU {capability} kernels" in captured.out + captured.err
 
 
 def test_an_experiment_name_benchmarks_that_experiment():
