@@ -42,6 +42,7 @@ from torch.utils._pytree import tree_leaves
 from torch.utils.flop_counter import FlopCounterMode
 
 from datamodules.shards import ShardDataModule, convert
+from mononerf import native
 from mononerf.config import IMAGE_SIZE_RULE, module_kwargs, valid_image_size
 from mononerf.geometry.planes import plane_disparities
 from mononerf.rendering.fused import available as fused_renderer_available
@@ -559,23 +560,11 @@ def bench_data(cfg: DictConfig, batches: int, shards: Path | None = None) -> dic
 
 
 # -- report ----------------------------------------------------------------------------------------
-def _cpuinfo() -> dict[str, str]:
-    """The first processor's fields of /proc/cpuinfo (empty where there is none)."""
-    info = Path("/proc/cpuinfo")
-    fields: dict[str, str] = {}
-    for line in info.read_text().splitlines() if info.exists() else []:
-        if not line.strip():
-            break
-        key, _, value = line.partition(":")
-        fields[key.strip()] = value.strip()
-    return fields
-
-
 def machine(device: torch.device) -> dict:
     """Hardware, software and load of this run. A virtual machine may name its CPU only by vendor
     ("AMD EPYC"), so its family / model numbers and the instruction set ATen's kernels were picked
     for (``cpu_capability``: AVX512, AVX2, ...) tell CPU generations apart."""
-    info = _cpuinfo()
+    info = native.cpuinfo()
     cpu = info.get("model name") or platform.processor()
     return {
         "device": torch.cuda.get_device_name(device) if device.type == "cuda" else cpu,

@@ -23,15 +23,27 @@ HERE = Path(__file__).parent
 SOURCES = (HERE / "warp_composite.cpp", HERE / "elu.cpp")
 
 
-def cpu_tag() -> str:
-    """8 hex digits identifying this CPU's model and instruction-set flags."""
+def cpuinfo() -> dict[str, str]:
+    """The first processor's fields of /proc/cpuinfo ("model name", "cpu family", "flags", ...;
+    empty where there is no such file)."""
     try:
         lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
-        lines = []
+        return {}
+    fields: dict[str, str] = {}
+    for line in lines:
+        if not line.strip():
+            break
+        key, _, value = line.partition(":")
+        fields[key.strip()] = value.strip()
+    return fields
+
+
+def cpu_tag() -> str:
+    """8 hex digits identifying this CPU's model and instruction-set flags."""
+    info = cpuinfo()
     keys = ("model name", "flags", "Features", "CPU part")
-    first = {key: next((line for line in lines if line.startswith(key)), "") for key in keys}
-    text = "|".join([platform.machine(), platform.processor(), *first.values()])
+    text = "|".join([platform.machine(), platform.processor(), *(info.get(key, "") for key in keys)])
     return hashlib.sha1(text.encode()).hexdigest()[:8]
 
 
