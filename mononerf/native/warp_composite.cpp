@@ -2,12 +2,15 @@
 //
 // The same computation as ``render_target``'s separable path in mpi.py (one batched grid_sample
 // with bilinear, border-padded, align_corners=False sampling, then front-to-back compositing in
-// log space), done for a tile of a few vectors of target pixels at a time, plane by plane, so
-// neither the warped planes nor the weights are ever stored. The backward pass recomputes the samples, runs the
-// compositing gradient back to front, keeping per sample only its weight and the gradient of its σ
-// (the RGB gradients are the weight times the pixel's), and then scatters the sample gradients into
-// the planes one plane per task (no two tasks write the same plane, so no atomics). The gradients
-// of the grid and of the per-ray and per-plane factors (the geometry) are computed only on request.
+// log space), done for a tile of vectors of target pixels at a time, plane by plane, so the warped
+// planes are never stored whole. For training, the forward pass keeps each sample's colour and the
+// transmittance behind it (4 values per sample, written past the caches: the same amount as the
+// warped planes); the backward pass reads them back (or, where the geometry's gradients are wanted,
+// samples the planes again, since those need the taps' differences), runs the compositing gradient
+// back to front, keeping per sample only its weight and the gradient of its σ (the RGB gradients are
+// the weight times the pixel's), and then scatters the sample gradients into the planes one plane
+// per task (no two tasks write the same plane, so no atomics). The gradients of the grid and of the
+// per-ray and per-plane factors (the geometry) are computed only on request.
 //
 // Pixels are processed in SIMD vectors (GCC/Clang vector extensions) of the target's register
 // width: 64 bytes (16 floats or 8 doubles) with AVX-512, 32 bytes otherwise (wider vectors than the
@@ -42,6 +45,7 @@
 #include <array>
 #include <cmath>
 #include <cstring>
+#include <optional>
 #include <tuple>
 #include <type_traits>
 #include <utility>
@@ -514,10 +518,13 @@ struct Pixels {
 
 // Vectors of target pixels per task of the passes that sample the planes (the forward and the
 // backward's first), which walk the planes once for all of them: each channel plane's rows are
-// then read for 4 vectors in a row instead of 1 (the 256 streams of 64 planes are more than the
-// caches and prefetchers follow well). At 256², 64 planes on the AVX-512 Zen 4 CPU: forward
-// 14.2 → 11.9 ms (batch 1) and 61.8 → 43.1 ms (batch 4), backward 138 → 127 ms (batch 4).
-constexpr int64_t kTile = 4;
+// then read for a run of vectors instead of 1 (the 256 streams of 64 planes are more than the
+// caches and prefetchers follow well). At 256², 64 planes, batch 4, forward: 61.8 ms with 1 vector
+// and 43.1 ms with 4 on the AVX-512 Zen 4 CPU; 74 ms with 4 and 59 ms with 32 on the AVX2 Zen 3.
+// The backward keeps 4 values per sample of its tile (T, dT, the samples): with 32 vectors they
+// outgrow the L2 cache, and its first pass took 41 ms instead of 22 reading the kept samples.
+constexpr int64_t kForwardTile = 32, kBackwardTile = 4;
+template <int64_t kTile>
 inline int64_t tiles_per_image(const Sizes& s) { return (s.vectors + kTile - 1) / kTile; }
 
 // Pixels of vectors v0 … v0+kTile−1 of image b; past the image's last vector, the last again (never stored).
@@ -528,27 +535,39 @@ std::array<Pixels<scalar_t>, sizeof...(k)> pixel_tile(const Sizes& s, const Inpu
 
 // One task of the tiled passes (0 ≤ task < B · tiles_per_image): image b, its vectors v0 … v0+count−1
 // and their Pixels (px has kTile entries; those from count on repeat the last vector).
-template <typename scalar_t>
+template <typename scalar_t, int64_t kTile>
 struct Tile {
   int64_t b, v0, count;
   std::array<Pixels<scalar_t>, kTile> px;
 
   Tile(const Sizes& s, const Inputs<scalar_t>& in, int64_t task)
-      : b(task / tiles_per_image(s)),
-        v0(task % tiles_per_image(s) * kTile),
+      : b(task / tiles_per_image<kTile>(s)),
+        v0(task % tiles_per_image<kTile>(s) * kTile),
         count(std::min(kTile, s.vectors - v0)),
         px(pixel_tile<scalar_t>(s, in, b, v0, std::make_index_sequence<kTile>())) {}
 };
 
+// The samples the forward pass keeps for the backward, (B, vectors, D, 4, L): per vector of target
+// pixels and plane, the R, G, B samples and T_{j+1}, the transmittance behind the plane, negated
+// where the log-transmittance is clamped at log_t_min (there its gradient is 0).
+template <typename scalar_t>
+inline int64_t kept_offset(const Sizes& s, int64_t b, int64_t vector, int64_t j) {
+  return ((b * s.vectors + vector) * s.D + j) * 4 * Simd<scalar_t>::L;
+}
+
+// kept: null, or the (B, vectors, D, 4, L) buffer the samples are written to (kept_offset).
 template <typename scalar_t, bool pixel_major>
-void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, scalar_t* depth, scalar_t* opacity, scalar_t* valid) {
+void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, scalar_t* depth, scalar_t* opacity, scalar_t* valid,
+                    scalar_t* kept) {
   typedef typename Simd<scalar_t>::V V;
+  constexpr int L = Simd<scalar_t>::L;
+  constexpr int64_t kTile = kForwardTile;
   struct Sums {  // of one vector, over the planes so far
     V log_t{}, t_prev, r{}, g{}, bl{}, weighted_numer{}, planes_inside{};
   };
-  at::parallel_for(0, s.B * tiles_per_image(s), 1, [&](int64_t begin, int64_t end) {
+  at::parallel_for(0, s.B * tiles_per_image<kTile>(s), 1, [&](int64_t begin, int64_t end) {
     for (int64_t task = begin; task < end; ++task) {
-      const Tile<scalar_t> tile(s, in, task);
+      const Tile<scalar_t, kTile> tile(s, in, task);
       const int64_t b = tile.b;
       Sums sums[kTile];
       for (Sums& q : sums) q.t_prev = splat<V>(1);
@@ -567,6 +586,11 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
           q.planes_inside += taps.inside;
           q.log_t -= c[3] * px.delta(j);
           const V t_next = px.transmittance(q.log_t);
+          if (kept) {
+            scalar_t* block = kept + kept_offset<scalar_t>(s, b, tile.v0 + k, j);
+            for (int ch = 0; ch < 3; ++ch) store_streaming(block + ch * L, c[ch]);
+            store_streaming(block + 3 * L, q.log_t < in.log_t_min ? -t_next : t_next);
+          }
           const V w = q.t_prev - t_next;
           q.t_prev = t_next;
           q.r += w * c[0];
@@ -588,49 +612,56 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
         store(depth + b * s.HW + p0, q.weighted_numer / px.denom / op_c, px.n);
       }
     }
+#if defined(__AVX2__)
+    if (kept) _mm_sfence();  // the streaming stores are visible to the backward's threads
+#endif
   });
 }
 
 // The image (B, 3, HW), depth, opacity and the number of planes whose sample lies inside the source
 // image (B, HW) of planar (rgb, sigma) or pixel-major planes (the other undefined), the rest of the
-// inputs checked into s.
-std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> render(
-    const Sizes& s, const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& planes, const at::Tensor& u, const at::Tensor& v,
-    const at::Tensor& disparity, const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom,
-    double last_delta, double log_t_min, double eps) {
+// inputs checked into s; with `keep` (planar planes only), also the samples for the backward
+// (kept_offset), else an undefined tensor.
+using Rendered = std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor>;
+Rendered render(const Sizes& s, const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& planes, const at::Tensor& u,
+                const at::Tensor& v, const at::Tensor& disparity, const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer,
+                const at::Tensor& denom, double last_delta, double log_t_min, double eps, bool keep) {
   const bool pixel_major = planes.defined();
   const at::TensorOptions options = u.options();
   at::Tensor image = at::empty({s.B, 3, s.HW}, options), depth = at::empty({s.B, s.HW}, options), opacity = at::empty({s.B, s.HW}, options);
   at::Tensor valid = at::empty({s.B, s.HW}, options);
+  const int64_t L = u.scalar_type() == at::kDouble ? Simd<double>::L : Simd<float>::L;
+  at::Tensor kept = keep && !pixel_major ? at::empty({s.B, s.vectors, s.D, 4, L}, options) : at::Tensor();
   AT_DISPATCH_FLOATING_TYPES(u.scalar_type(), "warp_composite_forward", [&] {
     const Inputs<scalar_t> in = pointers<scalar_t>(rgb, sigma, planes, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps);
     scalar_t *out_image = image.data_ptr<scalar_t>(), *out_depth = depth.data_ptr<scalar_t>(), *out_opacity = opacity.data_ptr<scalar_t>();
     if (pixel_major) {
-      forward_kernel<scalar_t, true>(s, in, out_image, out_depth, out_opacity, valid.data_ptr<scalar_t>());
+      forward_kernel<scalar_t, true>(s, in, out_image, out_depth, out_opacity, valid.data_ptr<scalar_t>(), nullptr);
     } else {
-      forward_kernel<scalar_t, false>(s, in, out_image, out_depth, out_opacity, valid.data_ptr<scalar_t>());
+      scalar_t* out_kept = kept.defined() ? kept.data_ptr<scalar_t>() : nullptr;
+      forward_kernel<scalar_t, false>(s, in, out_image, out_depth, out_opacity, valid.data_ptr<scalar_t>(), out_kept);
     }
   });
-  return {image, depth, opacity, valid};
+  return {image, depth, opacity, valid, kept};
 }
 
-std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> forward(
-    const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
-    const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, double last_delta,
-    double log_t_min, double eps) {
+// keep: also return the samples for `backward` (4 values per sample), else an undefined tensor.
+Rendered forward(const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
+                 const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, double last_delta,
+                 double log_t_min, double eps, bool keep) {
   const Sizes s = check_inputs(rgb, sigma, u, v, disparity, gaps, scale, numer, denom);
-  return render(s, rgb, sigma, at::Tensor(), u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps);
+  return render(s, rgb, sigma, at::Tensor(), u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps, keep);
 }
 
 // forward for planes (B, D, H, W, 4) stored pixel-major (no backward: for rendering without autograd).
-std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> forward_pixel_major(
+Rendered forward_pixel_major(
     const at::Tensor& planes, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity, const at::Tensor& gaps,
     const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, double last_delta, double log_t_min, double eps) {
   TORCH_CHECK(planes.dim() == 5 && planes.size(4) == 4, "pixel-major planes must be (B, D, H, W, 4), got ", planes.sizes());
   check_planes(planes, "planes");
   const Sizes s = check_inputs(planes.size(0), planes.size(1), planes.size(2), planes.size(3), planes.scalar_type(), u, v, disparity, gaps,
                                scale, numer, denom);
-  return render(s, at::Tensor(), at::Tensor(), planes, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps);
+  return render(s, at::Tensor(), at::Tensor(), planes, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps, false);
 }
 
 // Whether forward_pixel_major is vectorised for float32 in this build (AVX2 without AVX-512).
@@ -649,6 +680,7 @@ struct Grads {
   // scratch (B, vectors, D, 2, L): per vector of target pixels and plane, the weight w and dL/dσ of
   // the sample; a vector's planes are contiguous, so pass 1 writes one sequential stream
   scalar_t* samples;
+  const scalar_t* kept;  // the forward's samples (kept_offset); null with geometry, which samples again
 };
 
 // Gradients of sum(g_rgb * rgb) + sum(g_depth * depth) + sum(g_opacity * opacity). With
@@ -661,18 +693,19 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
   typedef typename Simd<scalar_t>::V V;
   constexpr int L = Simd<scalar_t>::L;
   const int64_t D = s.D, HW = s.HW;
+  constexpr int64_t kTile = kBackwardTile;
 
-  // 1. Per tile of target-pixel vectors (kTile, as forward): the samples near to far, then per
-  // vector the compositing gradient far to near, into gr.samples, the per-pixel gradients and
-  // per-vector partial sums of the per-plane ones.
+  // 1. Per tile of target-pixel vectors (kBackwardTile): the samples near to far (read from
+  // gr.kept, or sampled again with geometry), then per vector the compositing gradient far to near,
+  // into gr.samples, the per-pixel gradients and per-vector partial sums of the per-plane ones.
   const auto sample_block = [&](int64_t b, int64_t vector, int64_t j) { return gr.samples + ((b * s.vectors + vector) * D + j) * 2 * L; };
-  at::parallel_for(0, s.B * tiles_per_image(s), 1, [&](int64_t begin, int64_t end) {
+  at::parallel_for(0, s.B * tiles_per_image<kTile>(s), 1, [&](int64_t begin, int64_t end) {
     // per vector of the tile and plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and
     // (geometry) their grid derivatives
     const int64_t G = geometry ? 4 * D : 0;
     std::vector<V> T_tile(kTile * (D + 1)), T_grad_tile(kTile * (D + 1)), c_tile(kTile * 4 * D), cx_tile(kTile * G), cy_tile(kTile * G);
     for (int64_t task = begin; task < end; ++task) {
-      const Tile<scalar_t> tile(s, in, task);
+      const Tile<scalar_t, kTile> tile(s, in, task);
       const int64_t b = tile.b;
       V log_t[kTile] = {}, weighted_numer[kTile] = {};
       for (int64_t k = 0; k < tile.count; ++k) T_tile[k * (D + 1)] = splat<V>(1);
@@ -680,17 +713,20 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
         for (int64_t k = 0; k < tile.count; ++k) {
           const Pixels<scalar_t>& px = tile.px[k];
           V *T = &T_tile[k * (D + 1)], *T_grad = &T_grad_tile[k * (D + 1)], *c = &c_tile[k * 4 * D];
-          const Taps<scalar_t> taps = px.sampling_taps(j);
-          for (int ch = 0; ch < 4; ++ch) {
-            if constexpr (geometry) {
-              taps.sample(px.channel(j, ch), c[4 * j + ch], cx_tile[k * G + 4 * j + ch], cy_tile[k * G + 4 * j + ch]);
-            } else {
-              c[4 * j + ch] = taps.value(px.channel(j, ch));
-            }
+          if constexpr (geometry) {  // the samples' grid derivatives need the taps: sample again
+            const Taps<scalar_t> taps = px.sampling_taps(j);
+            for (int ch = 0; ch < 4; ++ch) taps.sample(px.channel(j, ch), c[4 * j + ch], cx_tile[k * G + 4 * j + ch], cy_tile[k * G + 4 * j + ch]);
+            log_t[k] -= c[4 * j + 3] * px.delta(j);
+            T[j + 1] = px.transmittance(log_t[k]);
+            T_grad[j + 1] = log_t[k] < in.log_t_min ? V{} : T[j + 1];
+          } else {  // read what the forward kept (σ's sample is not needed without geometry)
+            const scalar_t* block = gr.kept + kept_offset<scalar_t>(s, b, tile.v0 + k, j);
+            std::memcpy(&c[4 * j], block, 3 * sizeof(V));
+            V t;
+            std::memcpy(&t, block + 3 * L, sizeof t);
+            T[j + 1] = t < 0 ? -t : t;
+            T_grad[j + 1] = t < 0 ? V{} : t;
           }
-          log_t[k] -= c[4 * j + 3] * px.delta(j);
-          T[j + 1] = px.transmittance(log_t[k]);
-          T_grad[j + 1] = log_t[k] < in.log_t_min ? V{} : T[j + 1];
           weighted_numer[k] += (T[j] - T[j + 1]) * in.numer[b * D + j];
         }
       }
@@ -792,9 +828,18 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
 std::vector<at::Tensor> backward(
     const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity,
     const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, const at::Tensor& g_image,
-    const at::Tensor& g_depth, const at::Tensor& g_opacity, double last_delta, double log_t_min, double eps, bool geometry) {
+    const at::Tensor& g_depth, const at::Tensor& g_opacity, const std::optional<at::Tensor>& kept, double last_delta, double log_t_min,
+    double eps, bool geometry) {
   const Sizes s = check_inputs(rgb, sigma, u, v, disparity, gaps, scale, numer, denom);
   TORCH_CHECK(g_image.is_contiguous() && g_depth.is_contiguous() && g_opacity.is_contiguous(), "gradients must be contiguous");
+  if (!geometry) {
+    TORCH_CHECK(kept.has_value() && kept->defined(),
+                "warp_composite backward: without the geometry's gradients it reads the samples of forward(..., keep=true)");
+    const int64_t L = rgb.scalar_type() == at::kDouble ? Simd<double>::L : Simd<float>::L;
+    TORCH_CHECK(kept->sizes() == at::IntArrayRef({s.B, s.vectors, s.D, 4, L}) && kept->scalar_type() == rgb.scalar_type() && kept->is_contiguous(),
+                "warp_composite backward: the kept samples must be the forward's (", s.B, ", ", s.vectors, ", ", s.D, ", 4, ", L,
+                ") tensor of the planes' dtype, got ", kept->sizes());
+  }
   at::Tensor g_rgb = at::empty_like(rgb), g_sigma = at::empty_like(sigma);
   const auto per_ray = [&](const at::Tensor& x) { return geometry ? at::empty_like(x) : at::Tensor(); };
   at::Tensor g_u = per_ray(u), g_v = per_ray(v), g_scale = per_ray(scale), g_denom = per_ray(denom);
@@ -804,7 +849,8 @@ std::vector<at::Tensor> backward(
     const at::Tensor g_samples = at::empty({s.B, s.vectors, s.D, 2, Simd<scalar_t>::L}, rgb.options());
     const Grads<scalar_t> grads{g_image.data_ptr<scalar_t>(), g_depth.data_ptr<scalar_t>(), g_opacity.data_ptr<scalar_t>(),
                                 g_rgb.data_ptr<scalar_t>(), g_sigma.data_ptr<scalar_t>(), ptr(g_u), ptr(g_v), ptr(g_scale),
-                                ptr(g_denom), ptr(partials), g_samples.data_ptr<scalar_t>()};
+                                ptr(g_denom), ptr(partials), g_samples.data_ptr<scalar_t>(),
+                                geometry ? nullptr : kept->data_ptr<scalar_t>()};
     const Inputs<scalar_t> in = pointers<scalar_t>(rgb, sigma, at::Tensor(), u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps);
     if (geometry) {
       backward_kernel<scalar_t, true>(s, in, grads);

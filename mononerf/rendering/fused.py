@@ -1,7 +1,10 @@
 """The fused CPU warp + composite (mononerf/native/warp_composite.cpp), built on first use.
 
-``render_target``'s separable path as one C++ loop over blocks of target pixels: the warped planes,
-transmittances and weights are never stored, and the backward pass recomputes them block by block.
+``render_target``'s separable path as one C++ loop over blocks of target pixels: neither the warped
+stack nor the weights are materialised as tensors of the PyTorch path's form. For training the
+forward pass keeps 4 values per sample (the colour and the transmittance behind it, as many as the
+planes hold), which the backward pass reads instead of sampling the planes again; where the pose is
+trained through the rendering, the backward samples them again (it needs the taps' differences).
 PyTorch has no such operator (``grid_sample`` followed by compositing writes and reads the whole
 warped stack, and its backward scatters through a second stack), so it is written here, with its
 own backward, and checked against the PyTorch path in tests/geometry/test_fused_render.py.
@@ -44,17 +47,29 @@ def usable(planes: torch.Tensor) -> bool:
     )
 
 
-class WarpComposite(torch.autograd.Function):
+def warp_composite(rgb, sigma, u, v, disparity, gaps, scale, numer, denom, constants) -> tuple[torch.Tensor, ...]:
     """(image (B,3,HW), depth, opacity and the count of planes sampled inside the source image
     (B,HW)) of the separable render of planes rgb (B,D,3,H,W) and sigma (B,D,1,H,W); see
-    warp_composite.cpp."""
+    warp_composite.cpp.
+
+    Where only the planes need gradients (the pose is fixed, as in default training), the forward
+    pass keeps its samples for the backward (4 values per sample, as many as the planes), which then
+    reads them instead of sampling the planes again. Grad mode is off inside an autograd Function's
+    forward, so that is decided here."""
+    geometry = (u, v, gaps, scale, numer, denom)
+    keep = torch.is_grad_enabled() and (rgb.requires_grad or sigma.requires_grad) and not any(t.requires_grad for t in geometry)
+    return WarpComposite.apply(rgb, sigma, u, v, disparity, gaps, scale, numer, denom, constants, keep)
+
+
+class WarpComposite(torch.autograd.Function):
+    """``warp_composite``'s autograd: the kernel's forward, and its backward with the kept samples."""
 
     @staticmethod
-    def forward(ctx, rgb, sigma, u, v, disparity, gaps, scale, numer, denom, constants):
+    def forward(ctx, rgb, sigma, u, v, disparity, gaps, scale, numer, denom, constants, keep):
         inputs = [t.contiguous() for t in (rgb, sigma, u, v, disparity, gaps, scale, numer, denom)]
-        ctx.save_for_backward(*inputs)
+        image, depth, opacity, valid, kept = torch.ops.mononerf_render.forward(*inputs, *constants, keep)
+        ctx.save_for_backward(*inputs, kept)
         ctx.constants = constants
-        image, depth, opacity, valid = torch.ops.mononerf_render.forward(*inputs, *constants)
         ctx.mark_non_differentiable(valid)
         return image, depth, opacity, valid
 
@@ -64,7 +79,8 @@ class WarpComposite(torch.autograd.Function):
         # The rays' and planes' geometry (u, v, gaps, scale, numer, denom) is fixed where the pose is
         # not trained through the rendering (the default): the kernel then skips its gradients.
         geometry = any(ctx.needs_input_grad[2:])
-        g_rgb, g_sigma, *g_geometry = torch.ops.mononerf_render.backward(*ctx.saved_tensors, *grads, *ctx.constants, geometry)
+        *inputs, kept = ctx.saved_tensors
+        g_rgb, g_sigma, *g_geometry = torch.ops.mononerf_render.backward(*inputs, *grads, kept, *ctx.constants, geometry)
         g_u, g_v, g_gaps, g_scale, g_numer, g_denom = g_geometry if geometry else (None,) * 6
-        return g_rgb, g_sigma, g_u, g_v, None, g_gaps, g_scale, g_numer, g_denom, None
+        return g_rgb, g_sigma, g_u, g_v, None, g_gaps, g_scale, g_numer, g_denom, None, None
 

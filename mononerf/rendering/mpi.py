@@ -13,7 +13,7 @@ per-pixel factor), so ``σδ = σ_warped · |a_{i+1} − a_i| · ‖K⁻¹x_p‖
 is applied once to the running sums instead of forming ``z`` and ``δ`` for every plane and pixel
 (``composite_separable``); otherwise ``composite`` takes the general per-sample form. On the CPU
 the separable case runs warp and compositing as one fused kernel with its own backward pass
-(``warp_composite_fused``, rendering/fused.py), which never stores the warped planes. The
+(``warp_composite_fused``, rendering/fused.py), which keeps only what its backward reads. The
 validity mask is solved per pixel as an interval of plane disparities (``count_valid_planes``;
 the fused kernel counts the planes it samples inside the source image instead).
 Without autograd (viewing, evaluation) the compositing runs in place, and on the PyTorch path an
@@ -215,9 +215,9 @@ def warp_composite_fused(
     constants = (LAST_DELTA, LOG_T_MIN, EPS)
     inputs = (mpi.rgb, mpi.sigma, u, v, ray_norm)
     if mpi.pixel_major is not None and not (torch.is_grad_enabled() and any(t.requires_grad for t in inputs)):
-        outputs = torch.ops.mononerf_render.forward_pixel_major(mpi.pixel_major.contiguous(), *rays, *constants)
+        outputs = torch.ops.mononerf_render.forward_pixel_major(mpi.pixel_major.contiguous(), *rays, *constants)[:4]
     else:
-        outputs = fused_cpu.WarpComposite.apply(mpi.rgb, mpi.sigma, *rays, constants)
+        outputs = fused_cpu.warp_composite(mpi.rgb, mpi.sigma, *rays, constants)
     image, depth, opacity, valid_planes = (t.view(B, -1, height, width) for t in outputs)
     return {"rgb": image, "depth": depth, "opacity": opacity, "valid_planes": valid_planes}
 

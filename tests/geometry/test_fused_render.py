@@ -75,6 +75,27 @@ def test_fused_render_and_gradients_match_the_pytorch_path(dtype, atol, size, po
         assert torch.allclose(ours, ref, atol=atol * ref.abs().max(), rtol=0), name
 
 
+@pytest.mark.parametrize("pose_grad", [True, False])
+def test_fused_gradients_behind_opaque_content_match_the_pytorch_path(pose_grad):
+    """Where the log-transmittance reaches its floor (e^-80) its gradient is 0: the backward must
+    know which samples were clamped, whether it reads the forward's samples (fixed pose) or samples
+    the planes again (trained pose)."""
+    rgb, sigma, disparity, K = _scene(torch.float64, H=24, W=70)
+    with torch.no_grad():
+        sigma[:, 1, :, :, 20:] = 1e3  # opaque on the right of the second plane
+    twist = torch.zeros(6, dtype=torch.float64, requires_grad=pose_grad)
+    inputs = (rgb, sigma, twist) if pose_grad else (rgb, sigma)
+    grads = []
+    for use_fused in (True, False):
+        out = render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, _poses(twist), fused=use_fused)
+        grads.append(torch.autograd.grad(out["rgb"].sum() + out["depth"].sum(), inputs))
+    for name, ours, ref in zip(("rgb", "sigma", "pose"), *grads):
+        assert torch.allclose(ours, ref, atol=1e-10 * ref.abs().max(), rtol=0), name
+    g_sigma, g_sigma_ref = grads[0][1], grads[1][1]
+    assert (g_sigma_ref[:, 2:] == 0).float().mean() > 0.5  # most of the planes behind get no gradient,
+    assert (g_sigma[g_sigma_ref == 0] == 0).all()  # exactly (a clamped e^-80 taken as live leaves ~1e-29)
+
+
 @pytest.mark.parametrize("size", [(13, 15), (24, 70)])
 @pytest.mark.parametrize("dtype, atol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
 @pytest.mark.parametrize("pixel_major", [False, True])
@@ -120,13 +141,20 @@ def test_fused_kernel_rejects_bad_shapes_with_a_clear_error():
     per_plane, per_pixel = torch.ones(1, 3), torch.ones(1, 64)
     fused.available()
     with pytest.raises(RuntimeError, match=r"per-pixel inputs must be \(B, HW\)"):
-        torch.ops.mononerf_render.forward(rgb, sigma, u, v, per_plane, per_plane, torch.ones(1, 63), per_plane, per_pixel, 1e3, -80.0, 1e-6)
+        torch.ops.mononerf_render.forward(rgb, sigma, u, v, per_plane, per_plane, torch.ones(1, 63), per_plane, per_pixel, 1e3, -80.0, 1e-6, False)
     with pytest.raises(RuntimeError, match="contiguous CPU tensor of the planes' dtype"):
-        torch.ops.mononerf_render.forward(rgb, sigma, u.double(), v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6)
+        torch.ops.mononerf_render.forward(rgb, sigma, u.double(), v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6, False)
     with pytest.raises(RuntimeError, match=r"sigma must be \(B, D, 1, H, W\) like rgb"):
-        torch.ops.mononerf_render.forward(rgb, sigma[:, :2], u, v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6)
+        torch.ops.mononerf_render.forward(rgb, sigma[:, :2], u, v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6, False)
     with pytest.raises(RuntimeError, match=r"pixel-major planes must be \(B, D, H, W, 4\)"):
         torch.ops.mononerf_render.forward_pixel_major(rgb, u, v, per_plane, per_plane, per_pixel, per_plane, per_pixel, 1e3, -80.0, 1e-6)
+    inputs = (rgb, sigma, u, v, per_plane, per_plane, per_pixel, per_plane, per_pixel)
+    *_, kept = torch.ops.mononerf_render.forward(*inputs, 1e3, -80.0, 1e-6, True)
+    grads = (torch.ones(1, 3, 64), torch.ones(1, 64), torch.ones(1, 64))
+    with pytest.raises(RuntimeError, match="the kept samples must be the forward's"):
+        torch.ops.mononerf_render.backward(*inputs, *grads, kept[:, :, :2], 1e3, -80.0, 1e-6, False)
+    with pytest.raises(RuntimeError, match=r"reads the samples of forward\(..., keep=true\)"):
+        torch.ops.mononerf_render.backward(*inputs, *grads, None, 1e3, -80.0, 1e-6, False)
 
 
 def test_fused_renderer_can_be_switched_off():
