@@ -56,7 +56,7 @@ def warp_composite(rgb, sigma, u, v, disparity, gaps, scale, numer, denom, const
     pass keeps its samples for the backward (4 values per sample, as many as the planes), which then
     reads them instead of sampling the planes again. Grad mode is off inside an autograd Function's
     forward, so that is decided here."""
-    geometry = (u, v, gaps, scale, numer, denom)
+    geometry = (u, v, disparity, gaps, scale, numer, denom)  # as WarpComposite.backward's needs_input_grad[2:]
     keep = torch.is_grad_enabled() and (rgb.requires_grad or sigma.requires_grad) and not any(t.requires_grad for t in geometry)
     return WarpComposite.apply(rgb, sigma, u, v, disparity, gaps, scale, numer, denom, constants, keep)
 
