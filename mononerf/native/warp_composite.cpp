@@ -547,15 +547,17 @@ struct Tile {
         px(pixel_tile<scalar_t>(s, in, b, v0, std::make_index_sequence<kTile>())) {}
 };
 
-// The samples the forward pass keeps for the backward, (B, vectors, D, 4, L): per vector of target
-// pixels and plane, the R, G, B samples and T_{j+1}, the transmittance behind the plane, negated
-// where the log-transmittance is clamped at log_t_min (there its gradient is 0).
+// Offset of (image b, vector of target pixels, plane j) in a per-sample buffer (B, vectors, D,
+// values, L), where a vector's planes are contiguous. Two such buffers: the samples the forward
+// keeps for the backward (4 values: the R, G, B samples and T_{j+1}, the transmittance behind the
+// plane, negated where the log-transmittance is clamped at log_t_min, there its gradient being 0),
+// and the backward's sample gradients for its scatter pass (2 values: the weight w and dL/dσ).
 template <typename scalar_t>
-inline int64_t kept_offset(const Sizes& s, int64_t b, int64_t vector, int64_t j) {
-  return ((b * s.vectors + vector) * s.D + j) * 4 * Simd<scalar_t>::L;
+inline int64_t sample_offset(const Sizes& s, int64_t b, int64_t vector, int64_t j, int values) {
+  return ((b * s.vectors + vector) * s.D + j) * values * Simd<scalar_t>::L;
 }
 
-// kept: null, or the (B, vectors, D, 4, L) buffer the samples are written to (kept_offset).
+// kept: null, or the (B, vectors, D, 4, L) buffer the samples are written to (sample_offset).
 template <typename scalar_t, bool pixel_major>
 void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, scalar_t* depth, scalar_t* opacity, scalar_t* valid,
                     scalar_t* kept) {
@@ -587,7 +589,7 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
           q.log_t -= c[3] * px.delta(j);
           const V t_next = px.transmittance(q.log_t);
           if (kept) {
-            scalar_t* block = kept + kept_offset<scalar_t>(s, b, tile.v0 + k, j);
+            scalar_t* block = kept + sample_offset<scalar_t>(s, b, tile.v0 + k, j, 4);
             for (int ch = 0; ch < 3; ++ch) store_streaming(block + ch * L, c[ch]);
             store_streaming(block + 3 * L, q.log_t < in.log_t_min ? -t_next : t_next);
           }
@@ -621,7 +623,7 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
 // The image (B, 3, HW), depth, opacity and the number of planes whose sample lies inside the source
 // image (B, HW) of planar (rgb, sigma) or pixel-major planes (the other undefined), the rest of the
 // inputs checked into s; with `keep` (planar planes only), also the samples for the backward
-// (kept_offset), else an undefined tensor.
+// (sample_offset), else an undefined tensor.
 using Rendered = std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor>;
 Rendered render(const Sizes& s, const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& planes, const at::Tensor& u,
                 const at::Tensor& v, const at::Tensor& disparity, const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer,
@@ -654,14 +656,16 @@ Rendered forward(const at::Tensor& rgb, const at::Tensor& sigma, const at::Tenso
 }
 
 // forward for planes (B, D, H, W, 4) stored pixel-major (no backward: for rendering without autograd).
-Rendered forward_pixel_major(
+std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> forward_pixel_major(
     const at::Tensor& planes, const at::Tensor& u, const at::Tensor& v, const at::Tensor& disparity, const at::Tensor& gaps,
     const at::Tensor& scale, const at::Tensor& numer, const at::Tensor& denom, double last_delta, double log_t_min, double eps) {
   TORCH_CHECK(planes.dim() == 5 && planes.size(4) == 4, "pixel-major planes must be (B, D, H, W, 4), got ", planes.sizes());
   check_planes(planes, "planes");
   const Sizes s = check_inputs(planes.size(0), planes.size(1), planes.size(2), planes.size(3), planes.scalar_type(), u, v, disparity, gaps,
                                scale, numer, denom);
-  return render(s, at::Tensor(), at::Tensor(), planes, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps, false);
+  const auto [image, depth, opacity, valid, kept] =
+      render(s, at::Tensor(), at::Tensor(), planes, u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps, false);
+  return {image, depth, opacity, valid};
 }
 
 // Whether forward_pixel_major is vectorised for float32 in this build (AVX2 without AVX-512).
@@ -680,7 +684,7 @@ struct Grads {
   // scratch (B, vectors, D, 2, L): per vector of target pixels and plane, the weight w and dL/dσ of
   // the sample; a vector's planes are contiguous, so pass 1 writes one sequential stream
   scalar_t* samples;
-  const scalar_t* kept;  // the forward's samples (kept_offset); null with geometry, which samples again
+  const scalar_t* kept;  // the forward's samples (sample_offset); null with geometry, which samples again
 };
 
 // Gradients of sum(g_rgb * rgb) + sum(g_depth * depth) + sum(g_opacity * opacity). With
@@ -698,7 +702,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
   // 1. Per tile of target-pixel vectors (kBackwardTile): the samples near to far (read from
   // gr.kept, or sampled again with geometry), then per vector the compositing gradient far to near,
   // into gr.samples, the per-pixel gradients and per-vector partial sums of the per-plane ones.
-  const auto sample_block = [&](int64_t b, int64_t vector, int64_t j) { return gr.samples + ((b * s.vectors + vector) * D + j) * 2 * L; };
+  const auto sample_block = [&](int64_t b, int64_t vector, int64_t j) { return gr.samples + sample_offset<scalar_t>(s, b, vector, j, 2); };
   at::parallel_for(0, s.B * tiles_per_image<kTile>(s), 1, [&](int64_t begin, int64_t end) {
     // per vector of the tile and plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and
     // (geometry) their grid derivatives
@@ -720,7 +724,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
             T[j + 1] = px.transmittance(log_t[k]);
             T_grad[j + 1] = log_t[k] < in.log_t_min ? V{} : T[j + 1];
           } else {  // read what the forward kept (σ's sample is not needed without geometry)
-            const scalar_t* block = gr.kept + kept_offset<scalar_t>(s, b, tile.v0 + k, j);
+            const scalar_t* block = gr.kept + sample_offset<scalar_t>(s, b, tile.v0 + k, j, 4);
             std::memcpy(&c[4 * j], block, 3 * sizeof(V));
             V t;
             std::memcpy(&t, block + 3 * L, sizeof t);

@@ -215,7 +215,7 @@ def warp_composite_fused(
     constants = (LAST_DELTA, LOG_T_MIN, EPS)
     inputs = (mpi.rgb, mpi.sigma, u, v, ray_norm)
     if mpi.pixel_major is not None and not (torch.is_grad_enabled() and any(t.requires_grad for t in inputs)):
-        outputs = torch.ops.mononerf_render.forward_pixel_major(mpi.pixel_major.contiguous(), *rays, *constants)[:4]
+        outputs = torch.ops.mononerf_render.forward_pixel_major(mpi.pixel_major.contiguous(), *rays, *constants)
     else:
         outputs = fused_cpu.warp_composite(mpi.rgb, mpi.sigma, *rays, constants)
     image, depth, opacity, valid_planes = (t.view(B, -1, height, width) for t in outputs)
