@@ -12,6 +12,7 @@ task_name: eval
 run_name: ${task.name}_${now:%Y-%m-%d_%H-%M-%S}
 sweep_name: ${now:%Y-%m-%d_%H-%M-%S}
 ckpt_path: null          # MonoNeRFModule checkpoint to evaluate ...
+image_size: null         # [H, W] to evaluate it at; null: the resolution it was trained at
 predictions: null        # ... or a folder of saved predictions, evaluated without a model
 export: false            # also write the model's predictions (the layout `predictions` reads)
 export_dir: ${paths.output_dir}/predictions

@@ -8,6 +8,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from mononerf.config import IMAGE_SIZE_RULE, ConfigError, valid_image_size
 from mononerf.evaluation import io
 from mononerf.files import write_atomic
 from mononerf.lit.checkpoint_io import load_module
@@ -33,6 +34,30 @@ def load_model(ckpt_path: str, device: torch.device) -> torch.nn.Module:
     """The ``MonoNeRF`` network of a ``MonoNeRFModule`` checkpoint, in eval mode on ``device``
     (``CheckpointError``, one line naming ``ckpt_path``, when it cannot be used)."""
     return load_module(ckpt_path, device)[0].model
+
+
+def data_at_working_size(cfg: DictConfig, checkpoint: Optional[dict]) -> DictConfig:
+    """``cfg.data`` at the resolution to evaluate at: ``cfg.image_size`` when set, else the working
+    resolution and resize mode the checkpoint was trained with (stored by its data module), else
+    ``data.image_size``. A ``data.image_size`` that differs from the checkpoint's is logged, not used."""
+    data = cfg.data.copy()
+    trained = (checkpoint or {}).get("datamodule_hyper_parameters") or {}
+    if cfg.get("image_size") is not None:
+        size = list(cfg.image_size)
+        if len(size) != 2 or not valid_image_size(*map(int, size)):
+            raise ConfigError(f"image_size must be [H, W] with {IMAGE_SIZE_RULE}, got {size}")
+        data.image_size = size
+    elif trained.get("image_size") is not None:
+        size = [int(v) for v in trained["image_size"]]
+        if list(data.image_size) != size:
+            log.info(
+                "evaluating at the checkpoint's working resolution %dx%d, not data.image_size=%s "
+                "(image_size=[H,W] evaluates at another)", *size, list(data.image_size),
+            )
+        data.image_size = size
+        if trained.get("resize") is not None and "resize" in data:
+            data.resize = trained["resize"]
+    return data
 
 
 def build_evaluation(cfg: DictConfig, model: Optional[torch.nn.Module], out_dir: Path) -> Evaluation:
@@ -62,9 +87,11 @@ def evaluate(cfg: DictConfig, datamodule=None) -> dict:
     if cfg.predictions is not None and not Path(cfg.predictions).is_dir():
         raise FileNotFoundError(f"predictions: no such folder: {cfg.predictions}")
     device = resolve_device(cfg.device)
-    model = load_model(cfg.ckpt_path, device) if cfg.ckpt_path is not None else None
+    module, checkpoint = load_module(cfg.ckpt_path, device) if cfg.ckpt_path is not None else (None, None)
+    model = None if module is None else module.model
+    data = data_at_working_size(cfg, checkpoint)
     if datamodule is None:
-        datamodule = instantiate(cfg.data, **OmegaConf.to_container(cfg.task.data, resolve=True))
+        datamodule = instantiate(data, **OmegaConf.to_container(cfg.task.data, resolve=True))
     datamodule.setup("test")
     out_dir = Path(cfg.paths.output_dir)
     evaluation = build_evaluation(cfg, model, out_dir)
@@ -79,7 +106,9 @@ def evaluate(cfg: DictConfig, datamodule=None) -> dict:
         "task": cfg.task.name,
         "checkpoint": cfg.ckpt_path,
         "predictions": cfg.predictions,
-        "dataset": {key: cfg.data.get(key) for key in ("kind", "root", "test_split")},
+        "dataset": OmegaConf.to_container(
+            OmegaConf.create({key: data.get(key) for key in ("kind", "root", "test_split", "image_size", "resize")})
+        ),
         "n_samples": evaluation.n_samples,
         **evaluation.meta(),
         "config": OmegaConf.to_container(cfg, resolve=True),
@@ -126,6 +155,7 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict:
                 "data": OmegaConf.to_container(cfg.data, resolve=True),
                 "paths": {"output_dir": str(Path(cfg.paths.output_dir) / "eval" / name)},
                 "ckpt_path": ckpt_path,
+                "image_size": None,
                 "predictions": None,
                 "export": False,
                 "export_dir": None,

@@ -113,3 +113,30 @@ def test_unusable_checkpoints_stop_with_one_line_naming_them(tiny_checkpoint, tm
     with pytest.raises(ValueError, match=r"other_config.ckpt: incompatible with this model code"):
         load_model(str(other), torch.device("cpu"))
     assert not load_model(str(tiny_checkpoint), torch.device("cpu")).training
+
+
+def test_a_checkpoint_is_evaluated_at_the_resolution_it_was_trained_at(tmp_path):
+    from mononerf.config import ConfigError
+    from mononerf.evaluation.runner import data_at_working_size
+
+    trained = {"datamodule_hyper_parameters": {"image_size": [64, 96], "resize": "crop"}}
+    cfg = eval_config(tmp_path, "data=re10k", "data.image_size=[128,128]")
+    data = data_at_working_size(cfg, trained)
+    assert list(data.image_size) == [64, 96] and data.resize == "crop"
+    assert list(cfg.data.image_size) == [128, 128]  # the composed config is left as it was
+    chosen = data_at_working_size(eval_config(tmp_path, "data=re10k", "image_size=[96,160]"), trained)
+    assert list(chosen.image_size) == [96, 160]
+    assert list(data_at_working_size(cfg, {}).image_size) == [128, 128]  # no size stored: data.image_size
+    with pytest.raises(ConfigError, match=r"image_size must be \[H, W\] with positive multiples of 32.*\[60, 64\]"):
+        data_at_working_size(eval_config(tmp_path, "image_size=[60,64]"), trained)
+
+
+def test_results_record_the_resolution_evaluated_at(tmp_path, tiny_checkpoint, no_lpips):
+    checkpoint = torch.load(tiny_checkpoint, weights_only=False)
+    checkpoint["datamodule_hyper_parameters"] = {"image_size": [64, 64], "resize": "squash"}
+    path = tmp_path / "sized.ckpt"
+    torch.save(checkpoint, path)
+    cfg = eval_config(tmp_path, "task=nvs", "data=re10k", f"ckpt_path={path}", "device=cpu")
+    results = evaluate(cfg, datamodule=ListDataModule([square_batch(2, 0)]))
+    assert results["meta"]["dataset"]["image_size"] == [64, 64]
+    assert json.loads((tmp_path / "out" / "results.json").read_text())["dataset"]["image_size"] == [64, 64]
