@@ -4,15 +4,22 @@
 model's predictions. Protocols, options and output files: docs/evaluation.md.
 """
 
+import sys
+
 import hydra
 from omegaconf import DictConfig
 
+from mononerf.config import ConfigError
 from mononerf.evaluation.runner import evaluate
+from mononerf.lit.checkpoint_io import CheckpointError
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="eval")
 def main(cfg: DictConfig) -> None:
-    evaluate(cfg)
+    try:
+        evaluate(cfg)
+    except (ConfigError, CheckpointError) as err:  # one line, not Hydra's traceback
+        sys.exit(f"{type(err).__name__}: {err}")
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ See README.md ("Training") for the config groups, resuming and sweeps.
 
 import logging
 import re
+import sys
 from pathlib import Path
 
 import hydra
@@ -13,7 +14,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from mononerf.config import build_module, validate
+from mononerf.config import ConfigError, build_module, check_resumable, validate
 from mononerf.sweep import run_job
 
 log = logging.getLogger("mononerf.train")
@@ -32,7 +33,7 @@ def resolve_checkpoint(cfg: DictConfig) -> str | None:
         return None
     if ckpt != "last":
         if not Path(ckpt).is_file():
-            raise FileNotFoundError(f"ckpt_path: no such checkpoint file: {ckpt}")
+            raise ConfigError(f"ckpt_path: no such checkpoint file: {ckpt}")
         return str(ckpt)
     own = Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt"
     if own.is_file():
@@ -54,8 +55,10 @@ def resolve_checkpoint(cfg: DictConfig) -> str | None:
 def train(cfg: DictConfig) -> dict:
     """Fit the model described by ``cfg``; returns the final logged metrics."""
     validate(cfg)
-    pl.seed_everything(cfg.seed, workers=True)
     ckpt_path = resolve_checkpoint(cfg)
+    if ckpt_path is not None:
+        check_resumable(cfg, ckpt_path)
+    pl.seed_everything(cfg.seed, workers=True)
     datamodule = instantiate(cfg.data, _convert_="all")
     module = build_module(cfg)
     callbacks = [instantiate(c) for c in cfg.get("callbacks", {}).values()]
@@ -75,7 +78,10 @@ def train(cfg: DictConfig) -> dict:
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     OmegaConf.set_struct(cfg, True)
-    metrics = run_job(cfg, train)
+    try:
+        metrics = run_job(cfg, train)
+    except ConfigError as err:  # one line, not Hydra's traceback
+        sys.exit(f"ConfigError: {err}")
     return metrics.get("val/loss")
 
 

@@ -4,6 +4,7 @@ Every check raises ``ConfigError`` with one line naming the key, the value and w
 before any data is read or any network is built.
 """
 
+import logging
 from pathlib import Path
 
 import torch
@@ -13,6 +14,7 @@ from mononerf.lit.module import MonoNeRFModule
 from mononerf.precision import warn_if_bf16_is_emulated
 
 BACKBONE_STRIDE = 32
+log = logging.getLogger(__name__)
 IMAGE_SIZE_RULE = f"positive multiples of {BACKBONE_STRIDE} (the backbone stride), at least {2 * BACKBONE_STRIDE}"
 
 
@@ -78,6 +80,51 @@ def module_kwargs(cfg: DictConfig) -> dict:
         calibration=calibration,
         max_bad_steps=max_bad_steps,
     )
+
+
+# Model settings that only change speed or memory, never the function computed: a run may resume
+# with other values.
+SPEED_KNOBS = ("mpi_decoder.channels_last", "mpi_decoder.plane_chunk", "mpi_decoder.checkpoint", "max_bad_steps")
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    """``{"a.b": value}`` of a nested dict."""
+    flat = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def check_resumable(cfg: DictConfig, ckpt_path: str) -> None:
+    """``ConfigError`` when the checkpoint to resume was trained with another model (any ``model.*``
+    setting but the speed knobs, calibration included); a warning naming the loss, optimizer and
+    scheduler settings that differ (the optimizer's state, learning rate included, comes from the
+    checkpoint)."""
+    try:
+        hparams = torch.load(ckpt_path, map_location="cpu", weights_only=False, mmap=True).get("hyper_parameters")
+    except Exception as err:  # truncated or foreign files raise several exception types
+        raise ConfigError(f"ckpt_path={ckpt_path}: not a readable checkpoint ({type(err).__name__})") from None
+    if not isinstance(hparams, dict) or "net" not in hparams:
+        raise ConfigError(f"ckpt_path={ckpt_path}: not a MonoNeRFModule checkpoint (no model hyper-parameters)")
+    wanted = module_kwargs(cfg)
+    trained = {**hparams["net"], "calibration": hparams.get("calibration", True)}
+    now = {**wanted["net"], "calibration": wanted["calibration"]}
+    differ = [
+        f"model.{key}={_flat(trained).get(key)} (this config: {value})"
+        for key, value in _flat(now).items()
+        if key not in SPEED_KNOBS and _flat(trained).get(key) != value
+    ]
+    if differ:
+        raise ConfigError(
+            f"ckpt_path={ckpt_path} was trained with {', '.join(differ)}: resume with the checkpoint's model "
+            "settings, or start another run (run_name=...)"
+        )
+    for group in ("loss", "optimizer", "scheduler"):
+        if hparams.get(group) != wanted[group]:
+            log.warning("resuming %s with other %s settings (%s -> %s)", ckpt_path, group, hparams.get(group), wanted[group])
 
 
 def build_module(cfg: DictConfig) -> MonoNeRFModule:

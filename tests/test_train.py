@@ -62,18 +62,35 @@ def test_resume_continues_step_learning_rate_and_metrics(synthetic_root, tmp_pat
     assert max(steps) >= 6 and steps == sorted(steps)
 
 
+def _stderr_of_failing_train(tmp_path, synthetic_root, *overrides: str) -> str:
+    proc = subprocess.run(
+        [sys.executable, "train.py", *tiny(tmp_path, synthetic_root, *overrides)], cwd=ROOT, capture_output=True, text=True
+    )
+    assert proc.returncode != 0, proc.stderr[-3000:]
+    return proc.stderr
+
+
 def test_bad_config_stops_with_one_clear_line(synthetic_root, tmp_path):
-    proc = subprocess.run(
-        [sys.executable, "train.py", *tiny(tmp_path, synthetic_root, "model.num_planes=1")],
-        cwd=ROOT, capture_output=True, text=True,
+    stderr = _stderr_of_failing_train(tmp_path, synthetic_root, "model.num_planes=1")
+    assert stderr.strip().splitlines() == ["ConfigError: model.num_planes must be an integer >= 2, got 1"]
+    stderr = _stderr_of_failing_train(tmp_path, synthetic_root, "data.image_size=[60,64]")
+    assert stderr.strip().splitlines()[-1].startswith("ConfigError: data.image_size must be [H, W] with positive multiples of 32")
+    assert len(stderr.strip().splitlines()) == 1
+    stderr = _stderr_of_failing_train(tmp_path, synthetic_root, f"ckpt_path={tmp_path / 'missing.ckpt'}")
+    assert stderr.strip().splitlines() == [f"ConfigError: ckpt_path: no such checkpoint file: {tmp_path / 'missing.ckpt'}"]
+
+
+def test_resuming_with_another_model_config_stops_naming_the_settings(synthetic_root, tmp_path):
+    run_train(*tiny(tmp_path, synthetic_root, "run_name=first", "eval_tasks=[]"))
+    ckpt = tmp_path / "train" / "first" / "checkpoints" / "last.ckpt"
+    stderr = _stderr_of_failing_train(
+        tmp_path, synthetic_root, "run_name=second", f"ckpt_path={ckpt}", "model.num_planes=6", "model.min_depth=0.5"
     )
-    assert proc.returncode != 0
-    assert "model.num_planes must be an integer >= 2, got 1" in proc.stderr
-    proc = subprocess.run(
-        [sys.executable, "train.py", *tiny(tmp_path, synthetic_root, "data.image_size=[60,64]")],
-        cwd=ROOT, capture_output=True, text=True,
-    )
-    assert "data.image_size must be [H, W] with positive multiples of 32" in proc.stderr
+    assert len(stderr.strip().splitlines()) == 1
+    assert "model.num_planes=4 (this config: 6)" in stderr and "model.min_depth=0.2 (this config: 0.5)" in stderr
+    # the speed knobs may change on resume
+    run_train(*tiny(tmp_path, synthetic_root, "run_name=third", f"ckpt_path={ckpt}", "trainer.max_steps=3",
+                    "model.mpi_decoder.plane_chunk=2", "eval_tasks=[]"))
 
 
 def test_last_checkpoint_holds_the_final_step(synthetic_root, tmp_path):

@@ -83,9 +83,9 @@ def evaluate(cfg: DictConfig, datamodule=None) -> dict:
     ``test_dataloader``).
     """
     if (cfg.get("ckpt_path") is None) == (cfg.get("predictions") is None):
-        raise ValueError("give exactly one of ckpt_path=<checkpoint> or predictions=<folder>")
+        raise ConfigError("give exactly one of ckpt_path=<checkpoint> or predictions=<folder>")
     if cfg.predictions is not None and not Path(cfg.predictions).is_dir():
-        raise FileNotFoundError(f"predictions: no such folder: {cfg.predictions}")
+        raise ConfigError(f"predictions: no such folder: {cfg.predictions}")
     device = resolve_device(cfg.device)
     module, checkpoint = load_module(cfg.ckpt_path, device) if cfg.ckpt_path is not None else (None, None)
     model = None if module is None else module.model

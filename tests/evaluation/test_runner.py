@@ -1,6 +1,8 @@
 """eval.py configs and the runner: results files, predictions mode, a real checkpoint end to end."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import lightning
@@ -9,6 +11,7 @@ import torch
 from eval_fakes import make_batch
 from hydra import compose, initialize_config_dir
 
+from mononerf.config import ConfigError
 from mononerf.evaluation import io
 from mononerf.evaluation.runner import evaluate
 
@@ -55,10 +58,21 @@ def test_predictions_mode_writes_results(tmp_path):
 
 
 def test_exactly_one_source_of_predictions(tmp_path):
-    with pytest.raises(ValueError, match="exactly one"):
+    with pytest.raises(ConfigError, match="exactly one"):
         evaluate(eval_config(tmp_path), datamodule=ListDataModule([]))
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(ConfigError, match="predictions: no such folder: .*missing"):
         evaluate(eval_config(tmp_path, f"predictions={tmp_path / 'missing'}"), datamodule=ListDataModule([]))
+
+
+def test_eval_py_stops_with_one_line_naming_the_problem(tmp_path):
+    for overrides, line in (
+        ([f"ckpt_path={tmp_path / 'missing.ckpt'}"], f"CheckpointError: ckpt_path={tmp_path / 'missing.ckpt'}: no such checkpoint file"),
+        ([f"predictions={tmp_path / 'none'}"], f"ConfigError: predictions: no such folder: {tmp_path / 'none'}"),
+    ):
+        proc = subprocess.run(
+            [sys.executable, "eval.py", f"paths.log_dir={tmp_path}", *overrides], cwd=CONF.parent, capture_output=True, text=True
+        )
+        assert proc.returncode != 0 and proc.stderr.strip().splitlines() == [line], proc.stderr[-2000:]
 
 
 @pytest.fixture(scope="module")
@@ -116,7 +130,6 @@ def test_unusable_checkpoints_stop_with_one_line_naming_them(tiny_checkpoint, tm
 
 
 def test_a_checkpoint_is_evaluated_at_the_resolution_it_was_trained_at(tmp_path):
-    from mononerf.config import ConfigError
     from mononerf.evaluation.runner import data_at_working_size
 
     trained = {"datamodule_hyper_parameters": {"image_size": [64, 96], "resize": "crop"}}
