@@ -33,14 +33,38 @@ def _require(ok: bool, message: str):
         raise ConfigError(message)
 
 
+def _integer(value, key: str, minimum: int, maximum: int | None = None) -> int:
+    """``value`` as an integer in ``minimum..maximum``, else ``ConfigError`` naming ``key``."""
+    allowed = f"an integer >= {minimum}" if maximum is None else f"in {minimum}..{maximum}"
+    try:
+        number = int(value)
+        ok = number == float(value) and number >= minimum and (maximum is None or number <= maximum)
+    except (TypeError, ValueError):
+        ok = False
+    _require(ok, f"{key} must be {allowed}, got {value}")
+    return number
+
+
 def validate_model(model: DictConfig):
     """Check the ``model`` group."""
-    _require(int(model.num_planes) >= 2, f"model.num_planes must be an integer >= 2, got {model.num_planes}")
-    bad_steps = model.get("max_bad_steps", 20)
-    _require(int(bad_steps) >= 1, f"model.max_bad_steps must be an integer >= 1, got {bad_steps}")
+    planes = _integer(model.num_planes, "model.num_planes", 2)
+    _integer(model.get("max_bad_steps", 20), "model.max_bad_steps", 1)
     lo, hi = float(model.min_depth), float(model.max_depth)
     _require(0 < lo < hi, f"model.min_depth/max_depth must satisfy 0 < min_depth < max_depth, got {lo}/{hi}")
-    _require(1 <= int(model.num_scales) <= 4, f"model.num_scales must be in 1..4, got {model.num_scales}")
+    _integer(model.num_scales, "model.num_scales", 1, 4)
+    _integer(model.get("min_valid_planes", 1), "model.min_valid_planes", 1, planes)
+    chunk = model.get("mpi_decoder", {}).get("plane_chunk")
+    if chunk is not None:
+        _integer(chunk, "model.mpi_decoder.plane_chunk", 1)
+
+
+def validate_loss(loss: DictConfig):
+    """Check the ``loss`` group: the SSIM window is odd (a centred Gaussian)."""
+    window = loss.get("ssim_window", 7)
+    _require(
+        isinstance(window, int) and window >= 3 and window % 2 == 1,
+        f"loss.ssim_window must be an odd integer >= 3, got {window}",
+    )
 
 
 def validate_data(data: DictConfig):
@@ -61,6 +85,17 @@ def validate(cfg: DictConfig):
     when bf16 would be emulated on this CPU)."""
     validate_model(cfg.model)
     validate_data(cfg.data)
+    if cfg.get("loss") is not None:
+        validate_loss(cfg.loss)
+    for name, callback in (cfg.get("callbacks") or {}).items():
+        for key in ("every_n_steps", "every_n_train_steps"):
+            if callback is not None and callback.get(key) is not None:
+                _integer(callback[key], f"callbacks.{name}.{key}", 1)
+    if cfg.get("eval_tasks") and str(cfg.data.get("_target_", "")).endswith("ShardDataModule"):
+        raise ConfigError(
+            "eval_tasks needs a dataset folder to evaluate on, and data=shards holds training clips only: "
+            "set eval_tasks=[] and evaluate with eval.py data=<re10k|scannet|nyu> data.root=<folder>"
+        )
     if cfg.get("trainer") is not None:
         accelerator = str(cfg.trainer.get("accelerator", "auto"))
         on_cpu = accelerator == "cpu" or (accelerator == "auto" and not torch.cuda.is_available())

@@ -27,6 +27,14 @@ def train_config(data_root: Path, *overrides: str):
         ("data.image_size=[32,64]", "multiples of 32 (the backbone stride), at least 64, got [32, 64]"),
         ("data.ratio=0", "data.ratio must be in (0, 1], got 0.0"),
         ("data.ratio=1.5", "data.ratio must be in (0, 1], got 1.5"),
+        ("model.num_planes=abc", "model.num_planes must be an integer >= 2, got abc"),
+        ("model.num_planes=2.5", "model.num_planes must be an integer >= 2, got 2.5"),
+        ("model.min_valid_planes=17", "model.min_valid_planes must be in 1..16, got 17"),
+        ("model.min_valid_planes=0", "model.min_valid_planes must be in 1..16, got 0"),
+        ("model.mpi_decoder.plane_chunk=0", "model.mpi_decoder.plane_chunk must be an integer >= 1, got 0"),
+        ("loss.ssim_window=4", "loss.ssim_window must be an odd integer >= 3, got 4"),
+        ("callbacks.image_grid.every_n_steps=0", "callbacks.image_grid.every_n_steps must be an integer >= 1, got 0"),
+        ("callbacks.checkpoint.every_n_train_steps=0", "callbacks.checkpoint.every_n_train_steps must be an integer >= 1"),
     ],
 )
 def test_bad_values_name_the_key(tmp_path, override, message):
@@ -38,6 +46,12 @@ def test_bad_values_name_the_key(tmp_path, override, message):
 def test_missing_data_root(tmp_path):
     with pytest.raises(ConfigError, match=r"data.root does not exist or is not a folder: .*nowhere"):
         validate(train_config(tmp_path / "nowhere"))
+
+
+def test_shards_cannot_be_evaluated_after_training(tmp_path):
+    with pytest.raises(ConfigError, match=r"eval_tasks needs a dataset folder.*data=shards"):
+        validate(train_config(tmp_path, "data=shards", f"data.root={tmp_path}", "eval_tasks=[depth]"))
+    validate(train_config(tmp_path, "data=shards", f"data.root={tmp_path}", "eval_tasks=[]"))
 
 
 def test_defaults_pass(tmp_path):
