@@ -10,6 +10,7 @@ import hydra
 from omegaconf import DictConfig
 
 from mononerf.config import ConfigError
+from mononerf.evaluation.io import PredictionError
 from mononerf.evaluation.runner import evaluate
 from mononerf.lit.checkpoint_io import CheckpointError
 
@@ -18,7 +19,7 @@ from mononerf.lit.checkpoint_io import CheckpointError
 def main(cfg: DictConfig) -> None:
     try:
         evaluate(cfg)
-    except (ConfigError, CheckpointError) as err:  # one line, not Hydra's traceback
+    except (ConfigError, CheckpointError, PredictionError) as err:  # one line, not Hydra's traceback
         sys.exit(f"{type(err).__name__}: {err}")
 
 

@@ -59,7 +59,10 @@ class DepthEvaluation(Evaluation):
         if self.model is not None:
             preds = list(self.predict(batch)[:, None])
         else:
-            preds = [io.load_depth(self.predictions, seq, frame) for seq, frame in zip(batch["sequence"], frames)]
+            preds = [
+                io.load_depth(self.predictions, seq, frame, tuple(gt.shape[-2:]))
+                for seq, frame, gt in zip(batch["sequence"], frames, gt_depths(batch))
+            ]
         for pred, gt, seq, frame in zip(preds, gt_depths(batch), batch["sequence"], frames):
             pred = resize_to(pred.to(gt), gt.shape[-2:])
             self.metrics.update(pred, gt)

@@ -23,6 +23,10 @@ from mononerf.files import write_atomic
 TIMESTAMP_TOLERANCE_S = 1e-4
 
 
+class PredictionError(ValueError):
+    """A saved prediction that cannot be scored: the message names the file and the problem."""
+
+
 def to_device(batch: dict, device: torch.device) -> dict:
     """Move the tensors of a batch dict (and of lists inside it) to ``device``."""
 
@@ -48,12 +52,30 @@ def save_depth(root: Path, sequence: str, frame: str, depth: torch.Tensor) -> No
     np.save(path, depth.detach().reshape(depth.shape[-2:]).cpu().numpy().astype(np.float32))
 
 
-def load_depth(root: Path, sequence: str, frame: str) -> torch.Tensor:
-    """Read a depth map as (1, 1, H, W) float32."""
+def load_depth(root: Path, sequence: str, frame: str, gt_hw: tuple[int, int] | None = None) -> torch.Tensor:
+    """Read a depth map as (1, 1, H, W) float32; ``PredictionError`` naming the file when it is
+    missing, unreadable, not 2-D, negative or not finite anywhere (zeros are clamped to the
+    protocol's minimum depth, as any depth below it), without a positive depth, or (given the GT's
+    ``gt_hw``) of another aspect ratio than the GT."""
     path = depth_path(root, sequence, frame)
     if not path.is_file():
-        raise FileNotFoundError(f"no depth prediction for {sequence}/{frame}: {path}")
-    return torch.from_numpy(np.load(path).astype(np.float32))[None, None]
+        raise PredictionError(f"no depth prediction for {sequence}/{frame}: {path}")
+    try:
+        depth = np.load(path)
+    except (ValueError, OSError, EOFError) as err:
+        raise PredictionError(f"{path}: not a readable .npy array ({type(err).__name__})") from None
+    depth = depth.reshape(depth.shape[-2:]) if depth.ndim >= 2 and math.prod(depth.shape[:-2]) == 1 else depth
+    if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.number):
+        raise PredictionError(f"{path}: expected a 2-D array of depths (H, W), got {depth.dtype} {depth.shape}")
+    bad = int((~(np.isfinite(depth) & (depth >= 0))).sum())
+    if bad or not (depth > 0).any():
+        what = f"{bad} of {depth.size} depths are negative or not finite" if bad else "no depth is positive"
+        raise PredictionError(f"{path}: {what}")
+    if gt_hw is not None and abs(depth.shape[0] * gt_hw[1] - depth.shape[1] * gt_hw[0]) > 0.01 * depth.shape[1] * gt_hw[0]:
+        raise PredictionError(
+            f"{path}: prediction is {depth.shape[0]}x{depth.shape[1]}, GT {gt_hw[0]}x{gt_hw[1]}: another aspect ratio"
+        )
+    return torch.from_numpy(depth.astype(np.float32))[None, None]
 
 
 # -- trajectories --------------------------------------------------------------------------------
@@ -69,8 +91,26 @@ def write_tum(path: Path, timestamps: torch.Tensor, c2w: torch.Tensor) -> None:
 
 
 def read_tum(path: Path) -> tuple[torch.Tensor, torch.Tensor]:
-    """Read a TUM trajectory file: (N,) float64 timestamps and (N, 4, 4) float64 c2w poses."""
-    rows = torch.from_numpy(np.loadtxt(path, comments="#", ndmin=2)).double()
+    """Read a TUM trajectory file: (N,) float64 timestamps and (N, 4, 4) float64 c2w poses;
+    ``PredictionError`` naming the file (and line) when it is missing or a line is not 8 finite
+    numbers with a non-zero quaternion."""
+    path = Path(path)
+    if not path.is_file():
+        raise PredictionError(f"no trajectory prediction: {path}")
+    values = []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        try:
+            row = [float(v) for v in line.split()]
+        except ValueError:
+            row = []
+        if len(row) != 8 or not all(math.isfinite(v) for v in row) or not any(row[4:]):
+            raise PredictionError(f"{path}:{number}: expected 'timestamp tx ty tz qx qy qz qw' (8 finite numbers), got {line.strip()!r}")
+        values.append(row)
+    if not values:
+        raise PredictionError(f"{path}: no poses")
+    rows = torch.tensor(values, dtype=torch.float64)
     quat_wxyz = torch.cat([rows[:, 7:8], rows[:, 4:7]], 1)
     quat_wxyz = quat_wxyz / quat_wxyz.norm(dim=1, keepdim=True)
     c2w = torch.eye(4, dtype=torch.float64).repeat(len(rows), 1, 1)
@@ -79,13 +119,18 @@ def read_tum(path: Path) -> tuple[torch.Tensor, torch.Tensor]:
     return rows[:, 0], c2w
 
 
-def match_timestamps(query: torch.Tensor, reference: torch.Tensor, tolerance: float = TIMESTAMP_TOLERANCE_S):
-    """Index into ``reference`` of the nearest timestamp to each of ``query``; raises if one is missing."""
+def match_timestamps(
+    query: torch.Tensor, reference: torch.Tensor, tolerance: float = TIMESTAMP_TOLERANCE_S, source: str = "the trajectory"
+):
+    """Index into ``reference`` of the nearest timestamp to each of ``query``; ``PredictionError``
+    naming ``source`` when one is missing."""
     query, reference = query.double().cpu(), reference.double().cpu()
     gap, index = (query[:, None] - reference[None, :]).abs().min(dim=1)
     if (gap > tolerance).any():
         missing = query[gap > tolerance].tolist()
-        raise KeyError(f"no pose within {tolerance} s of timestamps {missing[:5]}{' ...' if len(missing) > 5 else ''}")
+        raise PredictionError(
+            f"{source}: no pose within {tolerance} s of timestamps {missing[:5]}{' ...' if len(missing) > 5 else ''}"
+        )
     return index
 
 
@@ -102,12 +147,20 @@ def save_image(path: Path, image: torch.Tensor) -> None:
     iio.imwrite(path, pixels)
 
 
-def load_image(path: Path) -> torch.Tensor:
-    """Read an 8-bit RGB image as (3, H, W) float32 in [0, 1]."""
+def load_image(path: Path, hw: tuple[int, int] | None = None) -> torch.Tensor:
+    """Read an 8-bit RGB(A) image as (3, H, W) float32 in [0, 1]; ``PredictionError`` naming the file
+    when it is missing, unreadable, not 8-bit colour, or (given ``hw``) of another size."""
     if not Path(path).is_file():
-        raise FileNotFoundError(f"no rendered view: {path}")
-    pixels = iio.imread(path)[..., :3]
-    return torch.from_numpy(np.ascontiguousarray(pixels)).permute(2, 0, 1).float() / 255.0
+        raise PredictionError(f"no rendered view: {path}")
+    try:
+        pixels = iio.imread(path)
+    except Exception as err:  # imageio reports broken files with several exception types
+        raise PredictionError(f"{path}: not a readable image ({type(err).__name__})") from None
+    if pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] not in (3, 4):
+        raise PredictionError(f"{path}: expected an 8-bit RGB image, got {pixels.dtype} {pixels.shape}")
+    if hw is not None and tuple(pixels.shape[:2]) != tuple(hw):
+        raise PredictionError(f"{path}: view is {pixels.shape[0]}x{pixels.shape[1]}, the target {hw[0]}x{hw[1]}")
+    return torch.from_numpy(np.ascontiguousarray(pixels[..., :3])).permute(2, 0, 1).float() / 255.0
 
 
 # -- results -------------------------------------------------------------------------------------

@@ -113,7 +113,7 @@ class NVSEvaluation(Evaluation):
             rendered = self.render(pair)
         else:
             paths = [io.image_path(self.predictions, s, f) for s, f in zip(batch["sequence"], pair["target_ids"])]
-            rendered = torch.stack([io.load_image(p) for p in paths]).to(pair["target"])
+            rendered = torch.stack([io.load_image(p, pair["target"].shape[-2:]) for p in paths]).to(pair["target"])
         self.metrics.update(rendered, pair["target"])
         self.baseline.update(pair["source"], pair["target"])
         if self.export is not None:

@@ -77,8 +77,9 @@ class PoseEvaluation(Evaluation):
 
     def load(self, sequence: str, timestamps: torch.Tensor) -> torch.Tensor:
         """Saved poses of ``sequence`` at ``timestamps``, (N, 4, 4)."""
-        stamps, c2w = io.read_tum(self.predictions / f"{sequence}.txt")
-        return c2w[io.match_timestamps(timestamps, stamps)]
+        path = self.predictions / f"{sequence}.txt"
+        stamps, c2w = io.read_tum(path)
+        return c2w[io.match_timestamps(timestamps, stamps, source=str(path))]
 
     def update(self, batch: dict) -> None:
         gt = batch["c2w"].double()

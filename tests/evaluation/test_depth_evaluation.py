@@ -54,5 +54,5 @@ def test_nyu_crop_auto_and_argument_checks(tmp_path):
         DepthEvaluation(StubModel(), predictions=str(tmp_path))
     with pytest.raises(ValueError):
         DepthEvaluation(StubModel(), depth_source="both")
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(io.PredictionError, match="no depth prediction for seq"):
         run(DepthEvaluation(predictions=str(tmp_path)))

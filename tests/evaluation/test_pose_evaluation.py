@@ -80,5 +80,5 @@ def test_tum_round_trip_and_timestamp_matching(tmp_path):
     first = (tmp_path / "s.txt").read_text().split("\n")[0].split()
     assert len(first) == 8 and float(first[7]) == pytest.approx(math.sqrt(1 + c2w[0, :3, :3].trace().item()) / 2)
     assert io.match_timestamps(stamps[[3, 0]], read_stamps).tolist() == [3, 0]
-    with pytest.raises(KeyError):
-        io.match_timestamps(torch.tensor([0.5], dtype=torch.float64), read_stamps)
+    with pytest.raises(io.PredictionError, match=r"s.txt: no pose within 0.0001 s of timestamps \[0.5\]"):
+        io.match_timestamps(torch.tensor([0.5], dtype=torch.float64), read_stamps, source=str(tmp_path / "s.txt"))
