@@ -88,9 +88,14 @@ def _read_poses(scene_dir: Path, indices: list[int], report: SplitReport) -> tup
 
 def _normalised_intrinsics(scene_dir: Path, first_frame: Path) -> np.ndarray:
     """(fx/W, fy/H, cx/W, cy/H) of the scene's colour camera; raises ``DatasetFormatError``
-    (malformed or non-positive focal lengths) or ``FrameReadError`` (first frame unreadable)."""
+    (missing or malformed file, non-finite values, non-positive focal lengths) or ``FrameReadError``
+    (first frame unreadable)."""
     path = scene_dir / "intrinsic" / "intrinsic_color.txt"
+    if not path.is_file():
+        raise format_error(path, None, "no such file")
     K = read_matrix(path, ((4, 4), (3, 3)))[:3, :3]
+    if not np.isfinite(K).all():
+        raise format_error(path, None, f"non-finite values in the intrinsics {K.tolist()}")
     if not (K[0, 0] > 0 and K[1, 1] > 0):
         raise format_error(path, None, f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
     height, width = read_rgb(first_frame).shape[:2]

@@ -82,6 +82,26 @@ def test_malformed_pose_file_dropped_naming_file(scene_copy):
         read_matrix(scene_copy / "pose" / "6.txt")
 
 
+@pytest.mark.parametrize(
+    "intrinsics, problem",
+    [
+        ("585 0 nan 0\n0 585 240 0\n0 0 1 0\n0 0 0 1\n", "non-finite values in the intrinsics"),
+        ("-585 0 320 0\n0 585 240 0\n0 0 1 0\n0 0 0 1\n", "focal lengths must be positive"),
+        (None, "no such file"),
+    ],
+)
+def test_unusable_intrinsics_skip_the_scene_naming_the_file(scene_copy, intrinsics, problem):
+    path = scene_copy / "intrinsic" / "intrinsic_color.txt"
+    if intrinsics is None:
+        path.unlink()
+    else:
+        path.write_text(intrinsics)
+    report = SplitReport("test")
+    with pytest.warns(DataWarning, match=rf"skipping scene scene0000_00: .*intrinsic_color.txt: {problem}"):
+        assert load_scene(scene_copy, report) is None
+    assert report.skipped_sequences == {"with an unreadable camera or first frame": 1}
+
+
 def test_colour_and_depth_resolutions_differ(tmp_path):
     """Like real ScanNet (colour 1296x968, depth 640x480): K follows the colour resolution."""
     scene = tmp_path / "scene"
