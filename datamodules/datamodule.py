@@ -28,6 +28,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import lightning as L
+import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
@@ -192,6 +193,7 @@ class VideoDataModule(L.LightningDataModule):
         if task == "pose":
             return pose_clips(lengths, hp.pose_clip_length, hp.pose_max_sequences, hp.pose_clips_per_sequence)
         if task == "depth":
+            self._report_frames_without_depth(sequences, report)
             return depth_frames([s.has_depth for s in sequences], hp.depth_stride)
         if hp.nvs_pair_list is None:
             return nvs_pairs(lengths, hp.nvs_gap, hp.nvs_stride)
@@ -206,6 +208,19 @@ class VideoDataModule(L.LightningDataModule):
             )
             report.notes.append(f"{unmatched} listed pairs not found")
         return clips
+
+    @staticmethod
+    def _report_frames_without_depth(sequences: list[Sequence], report: SplitReport) -> None:
+        """Warn about (and count in ``report``) the frames the depth task cannot score: no GT depth file."""
+        missing = [f"{s.name}/{s.frame_ids[i]}" for s in sequences for i in np.flatnonzero(~np.asarray(s.has_depth))]
+        if missing:
+            shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
+            warnings.warn(
+                f"depth task: {len(missing)} frames of the {report.split} have no GT depth file and are not scored ({shown})",
+                DataWarning,
+                stacklevel=3,
+            )
+            report.skipped_frames["without a GT depth file"] += len(missing)
 
     def _build(self, role: str) -> ClipDataset:
         hp = self.hparams

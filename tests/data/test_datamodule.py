@@ -210,3 +210,21 @@ def test_synthetic_generator_output_reads_in_both_layouts(tmp_path):
     torch.testing.assert_close(first["depth"], second["depth"])
     re10k.setup("fit")
     assert {s.name for s in re10k.datasets["val"].sequences} == {"val_000"}
+
+
+def test_depth_frames_without_a_gt_file_are_reported(shared_data, tmp_path):
+    source, scene = shared_data / "7scenes_redkitchen_scannet", tmp_path / "7scenes_redkitchen_scannet"
+    scene.mkdir()
+    for folder in ("color", "pose", "intrinsic"):
+        (scene / folder).symlink_to(source / folder)
+    (scene / "depth").mkdir()
+    for path in (source / "depth").iterdir():
+        if path.name not in ("10.png", "12.png"):
+            (scene / "depth" / path.name).symlink_to(path)
+    (tmp_path / "test.txt").write_text(scene.name + "\n")
+    dm = make(tmp_path, kind="scannet", split_files={"test": str(tmp_path / "test.txt")}, task="depth", image_size=(48, 64))
+    with pytest.warns(DataWarning, match=r"depth task: 2 frames of the .* have no GT depth file and are not scored "
+                                         r"\(7scenes_redkitchen_scannet/10, 7scenes_redkitchen_scannet/12\)"):
+        dm.setup("test")
+    assert len(dm.datasets["test"]) == 98
+    assert "skipped frames: 2 without a GT depth file" in dm.summary()
