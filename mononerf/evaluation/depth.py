@@ -13,7 +13,7 @@ import torch
 
 from mononerf.evaluation import io
 from mononerf.evaluation.base import Evaluation
-from mononerf.metrics.depth import METRIC_NAMES, NYU_EIGEN_CROP, DepthMetrics, resize_to
+from mononerf.metrics.depth import METRIC_NAMES, NYU_EIGEN_CROP, NYU_FRAME_HW, DepthMetrics, resize_to
 
 
 def gt_depths(batch: dict) -> list[torch.Tensor]:
@@ -64,6 +64,11 @@ class DepthEvaluation(Evaluation):
                 for seq, frame, gt in zip(batch["sequence"], frames, gt_depths(batch))
             ]
         for pred, gt, seq, frame in zip(preds, gt_depths(batch), batch["sequence"], frames):
+            if self.metrics.crop == NYU_EIGEN_CROP and tuple(gt.shape[-2:]) != NYU_FRAME_HW:
+                raise ValueError(
+                    f"{seq}/{frame}: the NYU Eigen crop is defined on the 480x640 frame, the GT depth is "
+                    f"{gt.shape[-2]}x{gt.shape[-1]}: evaluate with data.depth_size=native and data.resize=squash"
+                )
             pred = resize_to(pred.to(gt), gt.shape[-2:])
             self.metrics.update(pred, gt)
             self.baseline.update(torch.ones_like(gt), gt)

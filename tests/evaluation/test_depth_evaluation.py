@@ -56,3 +56,5 @@ def test_nyu_crop_auto_and_argument_checks(tmp_path):
         DepthEvaluation(StubModel(), depth_source="both")
     with pytest.raises(io.PredictionError, match="no depth prediction for seq"):
         run(DepthEvaluation(predictions=str(tmp_path)))
+    with pytest.raises(ValueError, match=r"seq.*: the NYU Eigen crop is defined on the 480x640 frame, the GT depth is 24x30"):
+        run(DepthEvaluation(StubModel(), crop="auto", dataset_kind="nyu"))
