@@ -47,8 +47,9 @@ class CameraFile:
 def parse_camera_file(path: str | Path) -> CameraFile:
     """Read a camera file; raise ``DatasetFormatError`` ("<path>:<line>: ...") if malformed.
 
-    Blank lines are ignored. Each camera line must hold 19 finite numbers with an integer
-    timestamp, and timestamps must increase strictly.
+    Blank lines are ignored. Each camera line must hold 19 numbers with an integer timestamp, and
+    timestamps must increase strictly. Non-finite values are kept: the sequence reader drops those
+    frames (``keep_valid_cameras``).
     """
     lines = Path(path).read_text().splitlines()
     if not lines or not lines[0].strip():

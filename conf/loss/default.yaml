@@ -1,5 +1,5 @@
-# Loss weights (mononerf/losses/objective.py::LossWeights). See README "Losses" for the reading of
-# the paper's weight list.
+# Loss weights (mononerf/losses/objective.py::LossWeights). See README, "The method as implemented"
+# (choices not fixed by the paper), for the reading of the paper's weight list.
 l1: 1.0            # L1(Î_t, I_t), masked by validity
 ssim: 1.0          # (1 - SSIM)/2 (Gaussian window) between Î_t and I_t, masked
 ssim_window: 7
