@@ -2,15 +2,17 @@
 
 (i) ``inverse_depth_consistency``: L1 between 1/D_s (monocular) and 1/D̂_s (rendered from the MPI);
 (ii) ``reprojection``: the target frame warped into the source view through D_s and T_s2t must
-match the source frame (monodepth2-style photometric error, per-pixel minimum over targets and
-optional auto-masking of pixels that a static camera would explain better).
+match the source frame (monodepth2's photometric error, per-pixel minimum over the targets that
+see the pixel, and optional auto-masking of pixels that a static camera would explain better).
 """
 
 import torch
 from kornia.geometry.depth import warp_frame_depth
 
-from mononerf.losses.photometric import photometric_error
+from mononerf.losses.photometric import masked_mean, photometric_error
 from mononerf.precision import full_precision
+
+OUT_OF_VIEW_ERROR = 2.0  # above any photometric error (at most 1 for images in [0, 1])
 
 
 @full_precision
@@ -58,18 +60,24 @@ def reprojection(
         source: (B,3,H,W); targets: (B,M,3,H,W); depth_source: (B,1,H,W); T_s2t: (B,M,4,4); K: (B,3,3);
         identity: ``identity_errors(source, targets)`` to auto-mask with, or None.
     Returns:
-        (loss, selection mask (B,1,H,W): pixels whose minimum is a warped target, i.e. kept by auto-masking).
+        (loss: the mean over the pixels some target sees, selection mask (B,1,H,W): pixels whose
+        minimum is a warped target that sees them, i.e. kept by auto-masking).
     """
     B, M = targets.shape[:2]
-    warped, _ = warp_target_to_source(
+    warped, inside = warp_target_to_source(
         targets.flatten(0, 1),
         depth_source.repeat_interleave(M, 0),
         T_s2t.flatten(0, 1),
         K.repeat_interleave(M, 0),
     )
     errors = photometric_error(warped, source.repeat_interleave(M, 0)).view(B, M, *source.shape[-2:])
+    inside = inside.view_as(errors)
+    # a target that does not see the pixel (its projection outside the target, sampled as zeros)
+    # never gives the minimum; pixels no target sees are left out of the mean
+    errors = torch.where(inside > 0, errors, OUT_OF_VIEW_ERROR)
     best, selection = min_reprojection(errors, identity)
-    return best.mean(), selection
+    seen = inside.amax(dim=1, keepdim=True)
+    return masked_mean(best, seen), selection * seen
 
 
 def min_reprojection(errors: torch.Tensor, identity: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:

@@ -25,18 +25,22 @@ def l1_map(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 
 @full_precision
-def dssim_map(pred: torch.Tensor, target: torch.Tensor, window: int) -> torch.Tensor:
+def dssim_map(pred: torch.Tensor, target: torch.Tensor, window: int, box: bool = False) -> torch.Tensor:
     """Per-pixel structural dissimilarity ``(1 − SSIM)/2`` averaged over channels, (B,1,H,W).
 
-    kornia's ``ssim_loss`` (Gaussian window of σ 1.5, reflect padding, the same arithmetic; tested
-    equal), with the five local moments stacked and filtered by one ``filter2d_separable`` call on
+    The local moments are averaged over a ``window``² Gaussian of σ 1.5, as kornia's ``ssim_loss``
+    (reflect padding, the same arithmetic; tested equal), or with ``box`` over a flat window, as
+    monodepth2's SSIM (a 3×3 average pool after reflection padding). Implemented as kornia's, with the five local moments stacked and filtered by one ``filter2d_separable`` call on
     a channels-last tensor: where a gradient is recorded kornia filters them one by one in NCHW,
     which oneDNN first copies into blocks of 8 or 16 channels — the loss's filters ran 4× slower
     on the CPU. The moments are reflect-padded before the layout change: a 3-channel channels-last
     tensor pads slowly (the 20 × 3 × 128² moments of a 128² step, filter forward and backward:
     14.3 ms padded inside kornia, 8.9 ms padded first).
     """
-    kernel = get_gaussian_kernel1d(window, SSIM_SIGMA, device=pred.device, dtype=pred.dtype)
+    if box:
+        kernel = torch.full((1, window), 1.0 / window, device=pred.device, dtype=pred.dtype)
+    else:
+        kernel = get_gaussian_kernel1d(window, SSIM_SIGMA, device=pred.device, dtype=pred.dtype)
     moments = torch.cat([pred, target, pred * pred, target * target, pred * target])
     moments = F.pad(moments, (window // 2,) * 4, mode="reflect")
     blurred = filter2d_separable(moments.contiguous(memory_format=torch.channels_last), kernel, kernel, padding="valid")
@@ -48,6 +52,7 @@ def dssim_map(pred: torch.Tensor, target: torch.Tensor, window: int) -> torch.Te
 
 
 @full_precision
-def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0.85, window: int = 3) -> torch.Tensor:
-    """``alpha·DSSIM + (1 − alpha)·L1`` per pixel, (B,1,H,W)."""
-    return alpha * dssim_map(pred, target, window) + (1.0 - alpha) * l1_map(pred, target)
+def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0.85) -> torch.Tensor:
+    """monodepth2's photometric error ``alpha·DSSIM + (1 − alpha)·L1`` per pixel, (B,1,H,W), with
+    its SSIM over a 3×3 box window."""
+    return alpha * dssim_map(pred, target, 3, box=True) + (1.0 - alpha) * l1_map(pred, target)

@@ -73,6 +73,35 @@ def test_tv14_inverse_depth_consistency():
     assert torch.allclose(value, torch.tensor(0.046651), atol=1e-6)
 
 
+def test_tv8_monodepth2_photometric_error():
+    from mononerf.losses.photometric import dssim_map, photometric_error
+
+    x = (torch.arange(16, dtype=torch.float64) / 15).reshape(1, 1, 4, 4)
+    y = x**2
+    assert torch.allclose(dssim_map(x, y, 3, box=True).mean(), torch.tensor(0.124581, dtype=torch.float64), atol=1e-6)
+    assert torch.allclose(photometric_error(x, y).mean(), torch.tensor(0.129228, dtype=torch.float64), atol=1e-6)
+
+
+def test_reprojection_ignores_targets_that_do_not_see_the_pixel():
+    from mononerf.losses.calibration import reprojection
+
+    B, H, W = 1, 32, 48
+    source = torch.full((B, 3, H, W), 0.5)
+    targets = torch.stack([source, torch.zeros_like(source)], 1)  # the same grey view, and a black one
+    K = torch.tensor([[[40.0, 0, (W - 1) / 2], [0, 40.0, (H - 1) / 2], [0, 0, 1]]])
+    depth = torch.full((B, 1, H, W), 2.0)
+    T = torch.eye(4).repeat(B, 2, 1, 1)
+    T[:, :, 0, 3] = 1.0  # both targets moved sideways: 20 of the 48 source columns fall outside them
+    loss, selection = reprojection(source, targets, depth, T, K)
+    seen = selection[0, 0]
+    assert 0.5 < seen.mean() < 0.65
+    # where seen, the grey target fits (the black one is seen too but never the minimum); pixels no
+    # target sees are out of the mean: compared with the zeros sampled outside they would add ~0.5 each
+    assert loss < 0.05
+    black, _ = reprojection(source, targets[:, 1:], depth, T[:, 1:], K)
+    assert 0.45 < black < 0.55  # a target that sees the pixels but does not fit counts in full
+
+
 def test_tv15_automask_minimum():
     # rows: 2 pixels, columns: 2 targets -> (B=1, M=2, H=1, W=2)
     reproj = torch.tensor([[0.30, 0.20], [0.10, 0.50]]).t().reshape(1, 2, 1, 2)
