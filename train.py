@@ -4,29 +4,26 @@ See README.md ("Training") for the config groups, resuming and sweeps.
 """
 
 import logging
-import re
 import sys
 from pathlib import Path
 
 import hydra
 import lightning.pytorch as pl
-from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf import DictConfig, OmegaConf
 
 from mononerf.config import ConfigError, build_module, check_resumable, validate
 from mononerf.sweep import run_job
 
 log = logging.getLogger("mononerf.train")
-TIMESTAMP = re.compile(r"\d{4}-\d{2}-\d{2}_\d{2}-\d{2}-\d{2}")  # the default run_name
 
 
 def resolve_checkpoint(cfg: DictConfig) -> str | None:
     """Turn ``ckpt_path`` into a file path.
 
-    ``last`` means ``<run folder>/checkpoints/last.ckpt``; when that folder has none and the run
-    name is the default timestamp, the most recent timestamped run of the task that has one is resumed
-    (its folder becomes this run's output folder, so checkpoints and metrics continue there).
+    ``last`` means ``<run folder>/checkpoints/last.ckpt`` (with the default run name that folder is
+    the task's most recent timestamped run that has one: ``mononerf.launch.run_id``); none there
+    starts afresh.
     """
     ckpt = cfg.get("ckpt_path")
     if ckpt in (None, ""):
@@ -37,17 +34,8 @@ def resolve_checkpoint(cfg: DictConfig) -> str | None:
         return str(ckpt)
     own = Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt"
     if own.is_file():
+        log.info("resuming %s", own)
         return str(own)
-    runs = sorted(
-        (p for p in Path(cfg.paths.log_dir, cfg.task_name).glob("*/checkpoints/last.ckpt") if TIMESTAMP.fullmatch(p.parents[1].name)),
-        key=lambda p: p.stat().st_mtime,
-    )
-    if HydraConfig.get().mode.name == "RUN" and TIMESTAMP.fullmatch(str(cfg.run_name)) and runs:
-        run_dir = runs[-1].parent.parent
-        log.info("resuming the most recent run %s", run_dir)
-        with open_dict(cfg):
-            cfg.paths.output_dir = str(run_dir)
-        return str(runs[-1])
     log.info("ckpt_path=last: no checkpoint yet in %s, starting fresh", own.parent)
     return None
 

@@ -19,7 +19,7 @@ task_name: train
 # run folder name under ${paths.log_dir}/${task_name}/; fixed names make `ckpt_path=last` resume that run.
 # Default: slurm-<job id> under SLURM, torchrun-<rdzv id> under torchrun (the same for every rank and
 # after a requeue), else the start time (mononerf/launch.py)
-run_name: ${run_id:}
+run_name: ${run_id:${paths.log_dir}/${task_name},${ckpt_path}}
 # folder of a multirun under ${paths.log_dir}/${task_name}/multirun/
 sweep_name: ${now:%Y-%m-%d_%H-%M-%S}
 seed: 0

@@ -114,9 +114,15 @@ def load_png_folder(root: str | Path, depth_units: float = 1000.0, fps: float = 
     if not images:
         raise FileNotFoundError(f"no rgb/rgb_<id>.jpg images under {root}")
     annotations = {}
-    if (root / "test_annotations.json").is_file():
-        for entry in json.loads((root / "test_annotations.json").read_text())["files"]:
-            annotations[Path(entry["rgb"]).name] = entry["cam_in"]
+    listing = root / "test_annotations.json"
+    if listing.is_file():
+        try:
+            entries = json.loads(listing.read_text())["files"]
+            annotations = {Path(entry["rgb"]).name: [float(v) for v in entry["cam_in"]] for entry in entries}
+            if any(len(cam) != 4 for cam in annotations.values()):
+                raise ValueError("a cam_in without 4 numbers")
+        except (ValueError, KeyError, TypeError) as err:
+            raise format_error(listing, None, f"expected {{'files': [{{'rgb': ..., 'cam_in': [fx, fy, cx, cy]}}, ...]}} ({type(err).__name__}: {err})") from None
     height, width = read_rgb(images[0]).shape[:2]
     default = _normalised(NYU_PIXEL_INTRINSICS, *NYU_SIZE)
     intrinsics = np.stack(

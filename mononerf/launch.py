@@ -6,12 +6,18 @@
   keeps its id, so it finds its folder and ``ckpt_path=last`` resumes after pre-emption;
 * ``torchrun-<rendezvous id>`` under ``torchrun --rdzv-id=<id>``: every rank, and a restarted
   launch with the same id, use one folder;
-* otherwise the local start time ``YYYY-MM-DD_HH-MM-SS``, taken once per process.
+* otherwise the local start time ``YYYY-MM-DD_HH-MM-SS``, taken once per process; but with
+  ``ckpt_path=last`` the most recent such run of the task that has a ``last.ckpt``, so a resumed
+  run keeps its folder (config, log, checkpoints and metrics in one place).
 """
 
 import os
+import re
 import time
 from functools import lru_cache
+from pathlib import Path
+
+TIMESTAMP = re.compile(r"\d{4}-\d{2}-\d{2}_\d{2}-\d{2}-\d{2}")
 
 
 @lru_cache(maxsize=1)
@@ -19,7 +25,14 @@ def _start_time() -> str:
     return time.strftime("%Y-%m-%d_%H-%M-%S")
 
 
-def run_id() -> str:
+def latest_timestamped_run(task_dir: Path) -> str | None:
+    """Name of the most recently written timestamped run folder of ``task_dir`` with a ``last.ckpt``."""
+    runs = [p for p in Path(task_dir).glob("*/checkpoints/last.ckpt") if TIMESTAMP.fullmatch(p.parents[1].name)]
+    return max(runs, key=lambda p: p.stat().st_mtime).parents[1].name if runs else None
+
+
+def run_id(task_dir: str | None = None, ckpt_path: str | None = None) -> str:
+    """The run folder name (module docstring); ``task_dir`` holds the task's runs."""
     env = os.environ
     if env.get("SLURM_ARRAY_JOB_ID"):
         return f"slurm-{env['SLURM_ARRAY_JOB_ID']}_{env.get('SLURM_ARRAY_TASK_ID', '0')}"
@@ -28,4 +41,6 @@ def run_id() -> str:
     rendezvous = env.get("TORCHELASTIC_RUN_ID", "none")
     if rendezvous not in ("", "none"):
         return f"torchrun-{rendezvous}"
+    if ckpt_path == "last" and task_dir is not None:
+        return latest_timestamped_run(Path(task_dir)) or _start_time()
     return _start_time()

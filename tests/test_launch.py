@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
@@ -58,3 +59,22 @@ def test_requeued_slurm_job_resumes_its_own_run(synthetic_root, tmp_path):
     runs = list((tmp_path / "train").iterdir())
     assert [p.name for p in runs] == ["slurm-9001"]
     assert torch.load(runs[0] / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 4
+
+
+def test_resuming_the_latest_timestamped_run_continues_in_its_folder(clean_env, synthetic_root, tmp_path):
+    clean_env.setenv("TORCHELASTIC_RUN_ID", "none")
+    common = tiny(tmp_path, synthetic_root, "trainer.max_epochs=-1", "eval_tasks=[]")
+
+    def run(*extra: str):
+        proc = subprocess.run([sys.executable, "train.py", *common, *extra], cwd=ROOT, env=dict(os.environ),
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr[-4000:]
+
+    run("trainer.max_steps=2")
+    (first,) = (tmp_path / "train").iterdir()
+    time.sleep(1.1)  # a later start time: a new folder unless the run is resumed
+    run("trainer.max_steps=4", "ckpt_path=last")
+    assert [p.name for p in (tmp_path / "train").iterdir()] == [first.name]  # no second folder
+    assert torch.load(first / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 4
+    assert "ckpt_path=last" in (first / ".hydra" / "overrides.yaml").read_text()  # the resumed session's config
+    assert (first / "train.log").read_text().count("run folder:") == 2  # both sessions logged there

@@ -252,6 +252,21 @@ def render_source(mpi: MPI, K: torch.Tensor) -> dict:
 
 
 @full_precision
+def source_grid_parts(
+    K_src: torch.Tensor, K_tgt: torch.Tensor, T_s2t: torch.Tensor, denom: torch.Tensor, height: int, width: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``u, v`` (B, HW, 2): target pixel p samples plane i at the ``grid_sample`` coordinates
+    (``align_corners=False``) ``u_p + d_i v_p`` of the source image.
+
+    Plane i's homography is ``P + d_i Q`` (``plane_homography_parts``) and its homogeneous scale is
+    ``denom`` (B, HW, from ``target_ray_plane_factors``) for every plane, hence the split."""
+    P, Q = plane_homography_parts(K_src, K_tgt, T_s2t)
+    to_grid = grid_sample_normalisation(height, width, K_src)[:2]
+    rays = pixel_grid(height, width, device=K_tgt.device, dtype=K_tgt.dtype) / denom[:, None]  # (B, 3, HW)
+    u, v = ((to_grid @ M @ rays).transpose(1, 2) for M in (P, Q))
+    return u, v
+
+
 def render_target(
     mpi: MPI, K_src: torch.Tensor, K_tgt: torch.Tensor, T_s2t: torch.Tensor, min_valid_planes: int = 1, fused: bool = True
 ) -> dict:
@@ -272,12 +287,7 @@ def render_target(
     B, D = mpi.disparity.shape
     height, width = mpi.size
     numer, denom, ray_norm = target_ray_plane_factors(K_tgt, T_s2t, mpi.disparity, height, width)
-    # Plane i's homography is P + d_i Q and its homogeneous scale is denom for every plane, so the
-    # source grid_sample coordinates of target pixel p are u_p + d_i v_p.
-    P, Q = plane_homography_parts(K_src, K_tgt, T_s2t)
-    to_grid = grid_sample_normalisation(height, width, K_src)[:2]
-    rays = pixel_grid(height, width, device=K_tgt.device, dtype=K_tgt.dtype) / denom[:, None]  # (B, 3, HW)
-    u, v = ((to_grid @ M @ rays).transpose(1, 2) for M in (P, Q))  # (B, HW, 2)
+    u, v = source_grid_parts(K_src, K_tgt, T_s2t, denom, height, width)
 
     separable = bool((numer.amin(1) > EPS * denom.amax(1)).all() and (denom > 0).all())  # every z ≥ EPS
     if separable and fused and not mpi.disparity.requires_grad and fused_cpu.usable(mpi.rgb):

@@ -64,3 +64,15 @@ def test_matlab_v5_splits(tmp_path):
     path = tmp_path / "splits.mat"
     scipy_io.savemat(path, {"testNdxs": np.array([[1], [654]], dtype=np.float64)})
     np.testing.assert_array_equal(read_split_indices(path, "test"), [0, 653])
+
+
+@pytest.mark.parametrize("entry", ['{"rgb": "rgb/rgb_00000.jpg"}', '{"rgb": "rgb/rgb_00000.jpg", "cam_in": [518.8, 519.5]}'])
+def test_png_folder_with_a_bad_annotation_names_the_file(shared_data, tmp_path, entry):
+    from datamodules.errors import DatasetFormatError
+
+    root = shared_data / "nyu_samples" / "metric3d_nyu_demo"
+    for folder in ("rgb", "depth"):
+        (tmp_path / folder).symlink_to(root / folder)
+    (tmp_path / "test_annotations.json").write_text('{"files": [' + entry + "]}")
+    with pytest.raises(DatasetFormatError, match=r"test_annotations.json: expected \{'files'"):
+        load_png_folder(tmp_path)

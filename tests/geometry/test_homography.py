@@ -39,6 +39,19 @@ def test_tv3_grid_sample_coordinates():
     assert torch.allclose(grid, torch.tensor([-0.691437, -0.392350], dtype=torch.float64), atol=1e-6)
 
 
+def test_tv3_renderer_samples_the_source_where_tv3_says():
+    """The renderer's own sampling coordinates (not the homography matrices): target pixel
+    (100, 80) of plane d = 0.5 samples the 256 x 384 source at grid (−0.691437, −0.392350)."""
+    from mononerf.rendering.mpi import source_grid_parts
+
+    d = torch.tensor([[0.5]], dtype=torch.float64)
+    _, denom, _ = target_ray_plane_factors(K[None], _tv3_pose()[None], d, 256, 384)
+    u, v = source_grid_parts(K[None], K[None], _tv3_pose()[None], denom, 256, 384)
+    pixel = 80 * 384 + 100
+    grid = u[0, pixel] + 0.5 * v[0, pixel]
+    assert torch.allclose(grid, torch.tensor([-0.691437, -0.392350], dtype=torch.float64), atol=1e-6)
+
+
 def test_tv3_rejects_the_two_wrong_formulas():
     T_t2s = invert_rigid(_tv3_pose())
     R, t = T_t2s[:3, :3], T_t2s[:3, 3:]
