@@ -60,6 +60,8 @@ def test_resume_continues_step_learning_rate_and_metrics(synthetic_root, tmp_pat
     assert len(rows) > rows_before
     steps = [int(r["step"]) for r in rows if r.get("train/loss")]
     assert max(steps) >= 6 and steps == sorted(steps)
+    validated = [r for r in rows if r.get("val/psnr")]  # validation_step ran after every epoch of 2 steps
+    assert len(validated) >= 3 and all(0 < float(r["val/psnr"]) < 60 and r.get("val/psnr_copy_source") for r in validated)
 
 
 def _stderr_of_failing_train(tmp_path, synthetic_root, *overrides: str) -> str:
