@@ -251,7 +251,6 @@ def render_source(mpi: MPI, K: torch.Tensor) -> dict:
     return out
 
 
-@full_precision
 def source_grid_parts(
     K_src: torch.Tensor, K_tgt: torch.Tensor, T_s2t: torch.Tensor, denom: torch.Tensor, height: int, width: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -267,6 +266,7 @@ def source_grid_parts(
     return u, v
 
 
+@full_precision
 def render_target(
     mpi: MPI, K_src: torch.Tensor, K_tgt: torch.Tensor, T_s2t: torch.Tensor, min_valid_planes: int = 1, fused: bool = True
 ) -> dict:
