@@ -21,6 +21,7 @@ log = logging.getLogger(__name__)
 
 PROTOCOLS = {"depth": DepthEvaluation, "pose": PoseEvaluation, "nvs": NVSEvaluation}
 TASK_CONFIGS = Path(__file__).resolve().parents[2] / "conf" / "task"
+RECORDED_DATA_KEYS = ("kind", "root", "test_split", "split_files", "image_size", "resize")  # results.json "dataset"
 
 
 def resolve_device(name: str) -> torch.device:
@@ -106,9 +107,7 @@ def evaluate(cfg: DictConfig, datamodule=None) -> dict:
         "task": cfg.task.name,
         "checkpoint": cfg.ckpt_path,
         "predictions": cfg.predictions,
-        "dataset": OmegaConf.to_container(
-            OmegaConf.create({key: data.get(key) for key in ("kind", "root", "test_split", "image_size", "resize")})
-        ),
+        "dataset": OmegaConf.to_container(OmegaConf.create({key: data.get(key) for key in RECORDED_DATA_KEYS})),
         "n_samples": evaluation.n_samples,
         **evaluation.meta(),
         "config": OmegaConf.to_container(cfg, resolve=True),
