@@ -40,12 +40,8 @@ def resolve_checkpoint(cfg: DictConfig) -> str | None:
     return None
 
 
-def train(cfg: DictConfig) -> dict:
-    """Fit the model described by ``cfg``; returns the final logged metrics."""
-    validate(cfg)
-    ckpt_path = resolve_checkpoint(cfg)
-    if ckpt_path is not None:
-        check_resumable(cfg, ckpt_path)
+def train(cfg: DictConfig, ckpt_path: str | None) -> dict:
+    """Fit the model described by ``cfg`` (from ``ckpt_path`` when given); returns the final logged metrics."""
     pl.seed_everything(cfg.seed, workers=True)
     datamodule = instantiate(cfg.data, _convert_="all")
     module = build_module(cfg)
@@ -67,7 +63,11 @@ def train(cfg: DictConfig) -> dict:
 def main(cfg: DictConfig) -> float | None:
     OmegaConf.set_struct(cfg, True)
     try:
-        metrics = run_job(cfg, train)
+        validate(cfg)
+        ckpt_path = resolve_checkpoint(cfg)
+        if ckpt_path is not None:  # also before a finished run's stored metrics are returned
+            check_resumable(cfg, ckpt_path)
+        metrics = run_job(cfg, lambda job_cfg: train(job_cfg, ckpt_path))
     except ConfigError as err:  # one line, not Hydra's traceback
         sys.exit(f"ConfigError: {err}")
     return metrics.get("val/loss")

@@ -88,9 +88,9 @@ def validate(cfg: DictConfig):
     if cfg.get("loss") is not None:
         validate_loss(cfg.loss)
     for name, callback in (cfg.get("callbacks") or {}).items():
-        for key in ("every_n_steps", "every_n_train_steps"):
+        for key, minimum in (("every_n_steps", 1), ("every_n_train_steps", 0)):  # 0: Lightning's "off"
             if callback is not None and callback.get(key) is not None:
-                _integer(callback[key], f"callbacks.{name}.{key}", 1)
+                _integer(callback[key], f"callbacks.{name}.{key}", minimum)
     if cfg.get("eval_tasks") and str(cfg.data.get("_target_", "")).endswith("ShardDataModule"):
         raise ConfigError(
             "eval_tasks needs a dataset folder to evaluate on, and data=shards holds training clips only: "
@@ -117,9 +117,12 @@ def module_kwargs(cfg: DictConfig) -> dict:
     )
 
 
-# Model settings that only change speed or memory, never the function computed: a run may resume
-# with other values.
-SPEED_KNOBS = ("mpi_decoder.channels_last", "mpi_decoder.plane_chunk", "mpi_decoder.checkpoint", "max_bad_steps")
+# Model settings a run may resume with other values of: speed and memory knobs (they never change
+# the function computed) and settings used only to initialise weights the checkpoint replaces.
+RESUMABLE_CHANGES = (
+    "mpi_decoder.channels_last", "mpi_decoder.plane_chunk", "mpi_decoder.checkpoint", "max_bad_steps",
+    "depth_encoder.pretrained", "pose_encoder.pretrained", "mpi_decoder.sigma_bias",
+)
 
 
 def _flat(tree: dict, prefix: str = "") -> dict:
@@ -135,7 +138,7 @@ def _flat(tree: dict, prefix: str = "") -> dict:
 
 def check_resumable(cfg: DictConfig, ckpt_path: str) -> None:
     """``ConfigError`` when the checkpoint to resume was trained with another model (any ``model.*``
-    setting but the speed knobs, calibration included); a warning naming the loss, optimizer and
+    setting but ``RESUMABLE_CHANGES``, calibration included); a warning naming the loss, optimizer and
     scheduler settings that differ (the optimizer's state, learning rate included, comes from the
     checkpoint)."""
     try:
@@ -150,7 +153,7 @@ def check_resumable(cfg: DictConfig, ckpt_path: str) -> None:
     differ = [
         f"model.{key}={_flat(trained).get(key)} (this config: {value})"
         for key, value in _flat(now).items()
-        if key not in SPEED_KNOBS and _flat(trained).get(key) != value
+        if key not in RESUMABLE_CHANGES and _flat(trained).get(key) != value
     ]
     if differ:
         raise ConfigError(

@@ -7,8 +7,9 @@
 * ``torchrun-<rendezvous id>`` under ``torchrun --rdzv-id=<id>``: every rank, and a restarted
   launch with the same id, use one folder;
 * otherwise the local start time ``YYYY-MM-DD_HH-MM-SS``, taken once per process; but with
-  ``ckpt_path=last`` the most recent such run of the task that has a ``last.ckpt``, so a resumed
-  run keeps its folder (config, log, checkpoints and metrics in one place).
+  ``ckpt_path=last`` (outside a multirun) the most recent such run of the task that has a
+  ``last.ckpt``, so a resumed run keeps its folder (config, log, checkpoints and metrics in one
+  place; ``.hydra/`` holds the latest session's config, the checkpoint the trained model's).
 """
 
 import os
@@ -23,6 +24,13 @@ TIMESTAMP = re.compile(r"\d{4}-\d{2}-\d{2}_\d{2}-\d{2}-\d{2}")
 @lru_cache(maxsize=1)
 def _start_time() -> str:
     return time.strftime("%Y-%m-%d_%H-%M-%S")
+
+
+def _in_multirun() -> bool:
+    """Whether this is a job of a Hydra multirun (whose folders are named by the sweep, not here)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    return HydraConfig.initialized() and HydraConfig.get().mode.name == "MULTIRUN"
 
 
 def latest_timestamped_run(task_dir: Path) -> str | None:
@@ -41,6 +49,6 @@ def run_id(task_dir: str | None = None, ckpt_path: str | None = None) -> str:
     rendezvous = env.get("TORCHELASTIC_RUN_ID", "none")
     if rendezvous not in ("", "none"):
         return f"torchrun-{rendezvous}"
-    if ckpt_path == "last" and task_dir is not None:
+    if ckpt_path == "last" and task_dir is not None and not _in_multirun():
         return latest_timestamped_run(Path(task_dir)) or _start_time()
     return _start_time()

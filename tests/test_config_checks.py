@@ -34,7 +34,7 @@ def train_config(data_root: Path, *overrides: str):
         ("model.mpi_decoder.plane_chunk=0", "model.mpi_decoder.plane_chunk must be an integer >= 1, got 0"),
         ("loss.ssim_window=4", "loss.ssim_window must be an odd integer >= 3, got 4"),
         ("callbacks.image_grid.every_n_steps=0", "callbacks.image_grid.every_n_steps must be an integer >= 1, got 0"),
-        ("callbacks.checkpoint.every_n_train_steps=0", "callbacks.checkpoint.every_n_train_steps must be an integer >= 1"),
+        ("callbacks.checkpoint.every_n_train_steps=-1", "callbacks.checkpoint.every_n_train_steps must be an integer >= 0"),
     ],
 )
 def test_bad_values_name_the_key(tmp_path, override, message):

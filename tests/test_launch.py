@@ -78,3 +78,20 @@ def test_resuming_the_latest_timestamped_run_continues_in_its_folder(clean_env, 
     assert torch.load(first / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 4
     assert "ckpt_path=last" in (first / ".hydra" / "overrides.yaml").read_text()  # the resumed session's config
     assert (first / "train.log").read_text().count("run folder:") == 2  # both sessions logged there
+
+
+def test_only_a_single_run_resumes_the_latest_timestamped_folder(clean_env, tmp_path):
+    from hydra.core.hydra_config import HydraConfig
+
+    clean_env.setenv("TORCHELASTIC_RUN_ID", "none")
+    (tmp_path / "train" / "2026-01-01_00-00-00" / "checkpoints").mkdir(parents=True)
+    (tmp_path / "train" / "2026-01-01_00-00-00" / "checkpoints" / "last.ckpt").touch()
+    for mode, expected in (("RUN", "2026-01-01_00-00-00"), ("MULTIRUN", run_id())):
+        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+            cfg = compose("train", overrides=[f"paths.log_dir={tmp_path}", "ckpt_path=last", f"hydra.mode={mode}"],
+                          return_hydra_config=True)
+        HydraConfig.instance().set_config(cfg)
+        try:
+            assert cfg.run_name == expected, mode  # a sweep job (e.g. its W&B name) keeps its own start time
+        finally:
+            HydraConfig.instance().cfg = None

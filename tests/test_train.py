@@ -90,9 +90,9 @@ def test_resuming_with_another_model_config_stops_naming_the_settings(synthetic_
     )
     assert len(stderr.strip().splitlines()) == 1
     assert "model.num_planes=4 (this config: 6)" in stderr and "model.min_depth=0.2 (this config: 0.5)" in stderr
-    # the speed knobs may change on resume
+    # speed knobs and initialisation-only settings may change on resume
     run_train(*tiny(tmp_path, synthetic_root, "run_name=third", f"ckpt_path={ckpt}", "trainer.max_steps=3",
-                    "model.mpi_decoder.plane_chunk=2", "eval_tasks=[]"))
+                    "model.mpi_decoder.plane_chunk=2", "model.mpi_decoder.sigma_bias=1.0", "eval_tasks=[]"))
 
 
 def test_last_checkpoint_holds_the_final_step(synthetic_root, tmp_path):

@@ -13,6 +13,7 @@ import torch
 
 from mononerf.evaluation import io
 from mononerf.evaluation.base import Evaluation
+from mononerf.config import ConfigError
 from mononerf.metrics.depth import METRIC_NAMES, NYU_EIGEN_CROP, NYU_FRAME_HW, DepthMetrics, resize_to
 
 
@@ -65,7 +66,7 @@ class DepthEvaluation(Evaluation):
             ]
         for pred, gt, seq, frame in zip(preds, gt_depths(batch), batch["sequence"], frames):
             if self.metrics.crop == NYU_EIGEN_CROP and tuple(gt.shape[-2:]) != NYU_FRAME_HW:
-                raise ValueError(
+                raise ConfigError(
                     f"{seq}/{frame}: the NYU Eigen crop is defined on the 480x640 frame, the GT depth is "
                     f"{gt.shape[-2]}x{gt.shape[-1]}: evaluate with data.depth_size=native and data.resize=squash"
                 )

@@ -39,8 +39,9 @@ def load_model(ckpt_path: str, device: torch.device) -> torch.nn.Module:
 
 def data_at_working_size(cfg: DictConfig, checkpoint: Optional[dict]) -> DictConfig:
     """``cfg.data`` at the resolution to evaluate at: ``cfg.image_size`` when set, else the working
-    resolution and resize mode the checkpoint was trained with (stored by its data module), else
-    ``data.image_size``. A ``data.image_size`` that differs from the checkpoint's is logged, not used."""
+    resolution the checkpoint was trained at (stored by its data module), else ``data.image_size``.
+    A ``data.image_size`` that differs from the checkpoint's is logged, not used; the resize mode is
+    ``data.resize``."""
     data = cfg.data.copy()
     trained = (checkpoint or {}).get("datamodule_hyper_parameters") or {}
     if cfg.get("image_size") is not None:
@@ -56,8 +57,6 @@ def data_at_working_size(cfg: DictConfig, checkpoint: Optional[dict]) -> DictCon
                 "(image_size=[H,W] evaluates at another)", *size, list(data.image_size),
             )
         data.image_size = size
-        if trained.get("resize") is not None and "resize" in data:
-            data.resize = trained["resize"]
     return data
 
 

@@ -2,8 +2,9 @@
 
 (i) ``inverse_depth_consistency``: L1 between 1/D_s (monocular) and 1/D̂_s (rendered from the MPI);
 (ii) ``reprojection``: the target frame warped into the source view through D_s and T_s2t must
-match the source frame (monodepth2's photometric error, per-pixel minimum over the targets that
-see the pixel, and optional auto-masking of pixels that a static camera would explain better).
+match the source frame (monodepth2's photometric error and per-pixel minimum over targets, here
+over the targets that see the pixel, where monodepth2 samples the others with border padding;
+optional auto-masking of pixels that a static camera would explain better).
 """
 
 import torch

@@ -135,7 +135,7 @@ def test_a_checkpoint_is_evaluated_at_the_resolution_it_was_trained_at(tmp_path)
     trained = {"datamodule_hyper_parameters": {"image_size": [64, 96], "resize": "crop"}}
     cfg = eval_config(tmp_path, "data=re10k", "data.image_size=[128,128]")
     data = data_at_working_size(cfg, trained)
-    assert list(data.image_size) == [64, 96] and data.resize == "crop"
+    assert list(data.image_size) == [64, 96] and data.resize == "squash"  # the resize mode is data.resize
     assert list(cfg.data.image_size) == [128, 128]  # the composed config is left as it was
     chosen = data_at_working_size(eval_config(tmp_path, "data=re10k", "image_size=[96,160]"), trained)
     assert list(chosen.image_size) == [96, 160]
