@@ -10,6 +10,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from mononerf.lit.checkpoint_io import read_checkpoint
 from mononerf.lit.module import MonoNeRFModule
 from mononerf.precision import warn_if_bf16_is_emulated
 
@@ -138,22 +139,17 @@ def _flat(tree: dict, prefix: str = "") -> dict:
 
 def check_resumable(cfg: DictConfig, ckpt_path: str) -> None:
     """``ConfigError`` when the checkpoint to resume was trained with another model (any ``model.*``
-    setting but ``RESUMABLE_CHANGES``, calibration included); a warning naming the loss, optimizer and
-    scheduler settings that differ (the optimizer's state, learning rate included, comes from the
-    checkpoint)."""
-    try:
-        hparams = torch.load(ckpt_path, map_location="cpu", weights_only=False, mmap=True).get("hyper_parameters")
-    except Exception as err:  # truncated or foreign files raise several exception types
-        raise ConfigError(f"ckpt_path={ckpt_path}: not a readable checkpoint ({type(err).__name__})") from None
-    if not isinstance(hparams, dict) or "net" not in hparams:
-        raise ConfigError(f"ckpt_path={ckpt_path}: not a MonoNeRFModule checkpoint (no model hyper-parameters)")
+    setting but ``RESUMABLE_CHANGES``, calibration included; ``CheckpointError`` when it is no
+    usable checkpoint); a warning naming the loss, optimizer and scheduler settings that differ (the
+    optimizer's state, learning rate included, comes from the checkpoint)."""
+    hparams = read_checkpoint(ckpt_path)["hyper_parameters"]
     wanted = module_kwargs(cfg)
-    trained = {**hparams["net"], "calibration": hparams.get("calibration", True)}
-    now = {**wanted["net"], "calibration": wanted["calibration"]}
+    trained = _flat({**hparams["net"], "calibration": hparams.get("calibration", True)})
+    now = _flat({**wanted["net"], "calibration": wanted["calibration"]})
     differ = [
-        f"model.{key}={_flat(trained).get(key)} (this config: {value})"
-        for key, value in _flat(now).items()
-        if key not in RESUMABLE_CHANGES and _flat(trained).get(key) != value
+        f"model.{key}={trained.get(key)} (this config: {value})"
+        for key, value in now.items()
+        if key not in RESUMABLE_CHANGES and trained.get(key) != value
     ]
     if differ:
         raise ConfigError(

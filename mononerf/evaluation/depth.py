@@ -56,15 +56,15 @@ class DepthEvaluation(Evaluation):
         return self.model.render_source_depth(self.model.build_mpi(images), K)
 
     def update(self, batch: dict) -> None:
-        frames = [ids[0] for ids in batch["frame_ids"]]
+        frames, gts = [ids[0] for ids in batch["frame_ids"]], gt_depths(batch)
         if self.model is not None:
             preds = list(self.predict(batch)[:, None])
         else:
             preds = [
                 io.load_depth(self.predictions, seq, frame, tuple(gt.shape[-2:]))
-                for seq, frame, gt in zip(batch["sequence"], frames, gt_depths(batch))
+                for seq, frame, gt in zip(batch["sequence"], frames, gts)
             ]
-        for pred, gt, seq, frame in zip(preds, gt_depths(batch), batch["sequence"], frames):
+        for pred, gt, seq, frame in zip(preds, gts, batch["sequence"], frames):
             if self.metrics.crop == NYU_EIGEN_CROP and tuple(gt.shape[-2:]) != NYU_FRAME_HW:
                 raise ConfigError(
                     f"{seq}/{frame}: the NYU Eigen crop is defined on the 480x640 frame, the GT depth is "

@@ -31,12 +31,6 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def load_model(ckpt_path: str, device: torch.device) -> torch.nn.Module:
-    """The ``MonoNeRF`` network of a ``MonoNeRFModule`` checkpoint, in eval mode on ``device``
-    (``CheckpointError``, one line naming ``ckpt_path``, when it cannot be used)."""
-    return load_module(ckpt_path, device)[0].model
-
-
 def data_at_working_size(cfg: DictConfig, checkpoint: Optional[dict]) -> DictConfig:
     """``cfg.data`` at the resolution to evaluate at: ``cfg.image_size`` when set, else the working
     resolution the checkpoint was trained at (stored by its data module), else ``data.image_size``.

@@ -33,20 +33,29 @@ class AtomicCheckpointIO(TorchCheckpointIO):
             torch.save(checkpoint, f)
 
 
-def load_module(path: str | Path, device: torch.device):
-    """The ``MonoNeRFModule`` of a ``train.py`` checkpoint (eval mode, on ``device``) and the raw
-    checkpoint dict; ``CheckpointError`` when the file is missing, unreadable, foreign, or holds
-    weights that do not fit the model its hyper-parameters describe."""
+def read_checkpoint(path: str | Path) -> dict:
+    """The dict of a ``train.py`` checkpoint (tensors memory-mapped, on the CPU); ``CheckpointError``
+    when the file is missing, unreadable, or not a ``MonoNeRFModule``'s (no hyper-parameters or
+    weights)."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"ckpt_path={path}: no such checkpoint file")
     try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+        checkpoint = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
     except Exception as err:  # torch reports truncated or foreign files with several exception types
         raise CheckpointError(f"ckpt_path={path}: not a readable checkpoint ({type(err).__name__})") from None
     hparams = checkpoint.get("hyper_parameters") if isinstance(checkpoint, dict) else None
     if not isinstance(hparams, dict) or "net" not in hparams or "state_dict" not in checkpoint:
         raise CheckpointError(f"ckpt_path={path}: not a MonoNeRFModule checkpoint (no model hyper-parameters)")
+    return checkpoint
+
+
+def load_module(path: str | Path, device: torch.device):
+    """The ``MonoNeRFModule`` of a ``train.py`` checkpoint (eval mode, on ``device``) and the raw
+    checkpoint dict; ``CheckpointError`` as ``read_checkpoint``, or when it holds weights that do
+    not fit the model its hyper-parameters describe."""
+    checkpoint = read_checkpoint(path)
+    hparams = checkpoint["hyper_parameters"]
     try:
         module = MonoNeRFModule(**hparams)
         module.load_state_dict(checkpoint["state_dict"])

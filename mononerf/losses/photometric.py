@@ -2,7 +2,7 @@
 
 import torch
 import torch.nn.functional as F
-from kornia.filters import filter2d_separable, get_gaussian_kernel1d
+from kornia.filters import filter2d_separable, get_box_kernel1d, get_gaussian_kernel1d
 
 from mononerf.precision import full_precision
 
@@ -30,7 +30,8 @@ def dssim_map(pred: torch.Tensor, target: torch.Tensor, window: int, box: bool =
 
     The local moments are averaged over a ``window``² Gaussian of σ 1.5, as kornia's ``ssim_loss``
     (reflect padding, the same arithmetic; tested equal), or with ``box`` over a flat window, as
-    monodepth2's SSIM (a 3×3 average pool after reflection padding). Implemented as kornia's, with the five local moments stacked and filtered by one ``filter2d_separable`` call on
+    monodepth2's SSIM (a 3×3 average pool after reflection padding). As kornia's, but with the
+    five local moments stacked and filtered by one ``filter2d_separable`` call on
     a channels-last tensor: where a gradient is recorded kornia filters them one by one in NCHW,
     which oneDNN first copies into blocks of 8 or 16 channels — the loss's filters ran 4× slower
     on the CPU. The moments are reflect-padded before the layout change: a 3-channel channels-last
@@ -38,7 +39,7 @@ def dssim_map(pred: torch.Tensor, target: torch.Tensor, window: int, box: bool =
     14.3 ms padded inside kornia, 8.9 ms padded first).
     """
     if box:
-        kernel = torch.full((1, window), 1.0 / window, device=pred.device, dtype=pred.dtype)
+        kernel = get_box_kernel1d(window, device=pred.device, dtype=pred.dtype)
     else:
         kernel = get_gaussian_kernel1d(window, SSIM_SIGMA, device=pred.device, dtype=pred.dtype)
     moments = torch.cat([pred, target, pred * pred, target * target, pred * target])

@@ -112,7 +112,10 @@ def test_real_checkpoint_end_to_end(tmp_path, tiny_checkpoint, no_lpips, task, f
 
 
 def test_unusable_checkpoints_stop_with_one_line_naming_them(tiny_checkpoint, tmp_path):
-    from mononerf.evaluation.runner import load_model
+    from mononerf.lit.checkpoint_io import load_module
+
+    def load_model(path, device):
+        return load_module(path, device)[0].model
 
     junk = tmp_path / "junk.ckpt"
     junk.write_bytes(b"not a checkpoint")
