@@ -133,7 +133,7 @@ class MonoNeRF(nn.Module):
             T_s2t=T.view(B, M, 4, 4),
             pose_vec=vec.view(B, M, 6),
             source_index=s,
-            target_index=torch.tensor(targets),
+            target_index=torch.tensor(targets, device=images.device),
             plane_disparity=mpis[0].disparity,
         )
         return out

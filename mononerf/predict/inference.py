@@ -85,7 +85,7 @@ def clip_indices(count: int, gap: int) -> list[tuple[int, int, int]]:
 
 def clip_batch(images: torch.Tensor, K: torch.Tensor, clips: list[tuple[int, int, int]], device) -> dict:
     """A training batch of clips: ``images`` (B, 3, 3, H, W), ``K`` (B, 3, 3, 3), ``source_index`` 1."""
-    index = torch.tensor(clips)
+    index = torch.tensor(clips, device=images.device)
     return {
         "images": images[index].to(device),
         "K": K.to(device).expand(len(clips), 3, 3, 3),
