@@ -9,6 +9,7 @@ run_name: ${now:%Y-%m-%d_%H-%M-%S}
 input: ???               # video file (mp4, mov, avi, mkv, webm, m4v), folder of images, or one image
 ckpt_path: ???           # MonoNeRFModule checkpoint of train.py
 out: ${paths.log_dir}/${task_name}/${run_name}
+overwrite: false         # an `out` holding an earlier prediction is refused; true replaces its outputs
 device: auto             # auto (CUDA if available, else CPU) | cpu | cuda | cuda:N
 
 # frames
@@ -45,3 +46,8 @@ hydra:
     dir: ${out}
   job:
     chdir: false
+  job_logging:
+    loggers:
+      mononerf.predict.report:   # the console messages (printed by rich) also go to predict.log
+        handlers: [file]
+        propagate: false

@@ -25,10 +25,23 @@ RECORDED_DATA_KEYS = ("kind", "root", "test_split", "split_files", "image_size",
 
 
 def resolve_device(name: str) -> torch.device:
-    """``auto`` → the first CUDA device if there is one, else the CPU."""
+    """``auto`` → the first CUDA device if there is one, else the CPU; ``cpu``, ``cuda`` and
+    ``cuda:N`` as given, checked against the devices present (``ConfigError`` otherwise)."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError):
+        device = None
+    if device is None or device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"device={name}: must be auto, cpu, cuda or cuda:N")
+    if device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ConfigError(f"device={name}: no CUDA device is available here; use device=cpu or device=auto")
+        if device.index is not None and device.index >= count:
+            raise ConfigError(f"device={name}: there are {count} CUDA device(s), cuda:0..cuda:{count - 1}")
+    return device
 
 
 def data_at_working_size(cfg: DictConfig, checkpoint: Optional[dict]) -> DictConfig:

@@ -7,6 +7,7 @@ rate of its own: ``input_fps`` gives it one, otherwise every image is kept. ``ma
 the first frames only, so the spacing between kept frames stays the same.
 """
 
+import logging
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,8 +23,10 @@ from datamodules.transforms import Box, crop_box, fit_image
 from mononerf.predict.errors import PredictError
 from mononerf.predict.inference import Track, no_bar
 
+log = logging.getLogger(__name__)
+
 VIDEO_EXTENSIONS = (".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v")
-IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
 
 
 @dataclass
@@ -61,41 +64,59 @@ def natural_key(path: Path) -> list:
 
 
 def image_files(folder: Path) -> list[Path]:
-    """The images of ``folder`` in natural name order."""
-    files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS]
-    return sorted(files, key=natural_key)
+    """The images of ``folder`` in natural name order; two images with one stem (which names their
+    outputs) raise ``PredictError``."""
+    files = sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS), key=natural_key)
+    first_of: dict[str, Path] = {}
+    for p in files:
+        if p.stem in first_of:
+            raise PredictError(f"input={folder}: {first_of[p.stem].name} and {p.name} share the name {p.stem}, "
+                               f"which names their outputs; keep one of them")
+        first_of[p.stem] = p
+    return files
 
 
-def read_image(path: Path) -> np.ndarray:
+def read_image(path: Path, folder: Path | None = None) -> np.ndarray:
+    """RGB pixels of one image; the error names the folder it was read from, if any."""
     try:
         return read_rgb(path)
     except FrameReadError as err:
-        raise PredictError(f"input={path}: {err}") from None
+        raise PredictError(f"input={folder}: {err}" if folder is not None else f"input: {err}") from None
 
 
 def video_frames(path: Path) -> tuple[float, Iterator[np.ndarray]]:
     """Frame rate and a frame iterator of a video; unreadable files raise ``PredictError``."""
+    if path.stat().st_size == 0:
+        raise PredictError(f"input={path}: the file is empty")
     try:
         meta = iio.immeta(path, plugin="FFMPEG")
     except Exception as err:  # imageio / ffmpeg report broken files with several exception types
-        raise PredictError(f"input={path}: cannot read the video ({first_line(err)})") from None
+        raise PredictError(f"input={path}: cannot read the video ({first_sentence(err)})") from None
     fps = float(meta.get("fps") or 0.0)
     if not np.isfinite(fps) or fps <= 0:
         raise PredictError(f"input={path}: the video reports no frame rate")
-    return fps, decoded(path)
+    duration = float(meta.get("duration") or 0.0)
+    return fps, decoded(path, round(duration * fps) if np.isfinite(duration) else 0)
 
 
-def decoded(path: Path) -> Iterator[np.ndarray]:
-    """The frames of a video; a decoding failure raises ``PredictError``."""
+def decoded(path: Path, expected: int) -> Iterator[np.ndarray]:
+    """The frames of a video; a decoding failure raises ``PredictError``, and a video that ends
+    well before the ``expected`` frame count of its header (a truncated file) is logged."""
+    count = 0
     try:
-        yield from iio.imiter(path, plugin="FFMPEG")
+        for count, frame in enumerate(iio.imiter(path, plugin="FFMPEG"), 1):
+            yield frame
     except Exception as err:
-        raise PredictError(f"input={path}: cannot decode the video ({first_line(err)})") from None
+        raise PredictError(f"input={path}: cannot decode the video ({first_sentence(err)})") from None
+    if count < 0.9 * expected - 1:
+        log.warning("input=%s: the video ended after %d frames, its header gives about %d: the file may be truncated",
+                    path, count, expected)
 
 
-def first_line(err: Exception) -> str:
-    text = str(err).strip().splitlines()
-    return text[0] if text else type(err).__name__
+def first_sentence(err: Exception) -> str:
+    """The first sentence of the first line of an error message (ffmpeg's run on with advice)."""
+    lines = str(err).strip().splitlines()
+    return lines[0].split(". ")[0].rstrip(".") if lines else type(err).__name__
 
 
 def read_frames(
@@ -116,7 +137,7 @@ def read_frames(
         if not files:
             raise PredictError(f"input={path}: the folder holds no images ({', '.join(IMAGE_EXTENSIONS)})")
         kind, rate = "folder", float(input_fps or fps or 1.0)
-        source = ((p.stem, lambda p=p: read_image(p)) for p in files)
+        source = ((p.stem, lambda p=p: read_image(p, path)) for p in files)
     elif path.suffix.lower() in VIDEO_EXTENSIONS:
         kind, (rate, frames) = "video", video_frames(path)
         source = ((f"frame{i:06d}", lambda f=f: f) for i, f in enumerate(frames))
@@ -124,7 +145,8 @@ def read_frames(
         kind, rate = "image", 1.0
         source = iter([(path.stem, lambda: read_image(path))])
     else:
-        raise PredictError(f"input={path}: not a video ({', '.join(VIDEO_EXTENSIONS)}), image or folder of images")
+        raise PredictError(f"input={path}: not a video ({', '.join(VIDEO_EXTENSIONS)}), "
+                           f"image ({', '.join(IMAGE_EXTENSIONS)}) or folder of images")
     images, names, stamps, source_hw = [], [], [], None
     for index, (name, load) in track(keep_at_rate(source, rate, fps if kind != "image" else None), "reading", None):
         if max_frames is not None and len(images) >= max_frames:

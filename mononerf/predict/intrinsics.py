@@ -15,6 +15,7 @@ from datamodules.transforms import Box, pixel_intrinsics
 from mononerf.predict.errors import PredictError
 
 CAMERA_LINE_FIELDS = 19  # timestamp fx fy cx cy 0 0 + 12 numbers of the 3x4 world-to-camera matrix
+FOV_RANGE_DEG = (1.0, 170.0)  # fields of view a pinhole camera of the input can have
 
 
 def parse_intrinsics(value, source_hw: tuple[int, int]) -> np.ndarray:
@@ -34,21 +35,29 @@ def parse_intrinsics(value, source_hw: tuple[int, int]) -> np.ndarray:
 
 
 def camera_file_intrinsics(path: str | Path) -> np.ndarray:
-    """Normalised intrinsics of the first camera line of a RealEstate10K camera file (or of a file
-    holding camera lines only)."""
+    """Normalised intrinsics of the first camera line (the first line of ``CAMERA_LINE_FIELDS``
+    fields) of a RealEstate10K camera file (or of a file holding camera lines only)."""
     path = Path(path)
+    if path.is_dir():
+        raise PredictError(f"camera_file={path}: is a folder, not a RealEstate10K camera file")
     if not path.is_file():
         raise PredictError(f"camera_file={path}: no such file")
-    for line in path.read_text().splitlines():
+    try:
+        lines = path.read_text().splitlines()
+    except UnicodeDecodeError:
+        raise PredictError(f"camera_file={path}: not a text file") from None
+    for number, line in enumerate(lines, 1):
         fields = line.split()
-        if len(fields) == CAMERA_LINE_FIELDS:
-            try:
-                numbers = np.array([float(v) for v in fields[1:5]], dtype=np.float64)
-            except ValueError:
-                break
-            if np.all(np.isfinite(numbers)) and numbers[0] > 0 and numbers[1] > 0:
-                return numbers
-            break
+        if len(fields) != CAMERA_LINE_FIELDS:
+            continue
+        try:
+            values = np.array([float(v) for v in fields[1:5]], dtype=np.float64)
+        except ValueError:
+            values = np.array([np.nan])
+        if values.shape != (4,) or not np.all(np.isfinite(values)) or values[0] <= 0 or values[1] <= 0:
+            raise PredictError(f"camera_file={path}:{number}: fx fy cx cy must be numbers with fx, fy > 0, "
+                               f"got {' '.join(fields[1:5])}")
+        return values
     raise PredictError(
         f"camera_file={path}: no RealEstate10K camera line "
         f"('timestamp fx fy cx cy 0 0' + 12 pose numbers, intrinsics normalised)"
@@ -80,7 +89,30 @@ def choose_intrinsics(
         origin = f"guess from a {float(fov_deg):g} deg horizontal field of view"
     height, width = source_hw
     fx, fy, cx, cy = norm * np.array([width, height, width, height])
+    if intrinsics is not None:
+        check_plausible(f"intrinsics={intrinsics}", (fx, fy, cx, cy), source_hw,
+                        "fx,fy,cx,cy in pixels at the input resolution, or all four normalised (below 2)")
+    elif camera_file is not None:
+        check_plausible(f"camera_file={camera_file}", (fx, fy, cx, cy), source_hw,
+                        "normalised intrinsics: fx, cx divided by the width, fy, cy by the height")
     return norm, f"{origin}: fx={fx:.1f} fy={fy:.1f} cx={cx:.1f} cy={cy:.1f} px at {width}x{height}"
+
+
+def check_plausible(where: str, pixels: tuple[float, float, float, float], source_hw: tuple[int, int], units: str) -> None:
+    """``PredictError`` for pixel intrinsics no pinhole camera of this image has: the principal
+    point outside the image, or a field of view outside ``FOV_RANGE_DEG`` (a unit mistake);
+    ``units`` says what the values should have been."""
+    fx, fy, cx, cy = pixels
+    height, width = source_hw
+    if not (0 <= cx <= width and 0 <= cy <= height):
+        raise PredictError(f"{where}: the principal point cx={cx:.1f} cy={cy:.1f} px lies outside the "
+                           f"{width}x{height} input image (expected {units})")
+    low, high = FOV_RANGE_DEG
+    for axis, focal, extent in (("horizontal", fx, width), ("vertical", fy, height)):
+        fov = math.degrees(2 * math.atan(extent / (2 * focal)))
+        if not low <= fov <= high:
+            raise PredictError(f"{where}: a focal length of {focal:.1f} px gives a {fov:.2f} deg {axis} field of view "
+                               f"of the {width}x{height} input, outside {low}..{high} deg (expected {units})")
 
 
 def working_K(norm: np.ndarray, source_hw: tuple[int, int], box: Box, size: tuple[int, int]) -> torch.Tensor:

@@ -72,6 +72,8 @@ def plot_cameras(path: Path, c2w: torch.Tensor, title: str) -> None:
         ax.plot(centres[:, i], sign * centres[:, j], "-", color="0.6", lw=1)
         ax.quiver(centres[:, i], sign * centres[:, j], forward[:, i], sign * forward[:, j],
                   np.arange(len(centres)), cmap="viridis", angles="xy", scale_units="xy", scale=8 / span, width=0.004)
+        tips = centres + forward * span / 8  # the arrows' ends, which autoscaling leaves out
+        ax.update_datalim(np.stack([tips[:, i], sign * tips[:, j]], axis=1))
         points = ax.scatter(centres[:, i], sign * centres[:, j], c=np.arange(len(centres)), cmap="viridis", s=12)
         ax.plot(centres[0, i], sign * centres[0, j], "ks", ms=6, label="first frame")
         ax.set(xlabel=xlabel, ylabel=ylabel, title=view)

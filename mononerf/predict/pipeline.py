@@ -7,6 +7,9 @@ Everything written is listed in ``summary.json`` and printed at the end.
 """
 
 import json
+import logging
+import math
+import shutil
 from pathlib import Path
 
 import torch
@@ -14,7 +17,9 @@ from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 from rich.progress import track as rich_track
 from rich.table import Table
+from rich.text import Text
 
+from mononerf.config import ConfigError
 from mononerf.evaluation.io import write_tum
 from mononerf.evaluation.runner import resolve_device
 from mononerf.predict import inference, outputs
@@ -28,8 +33,10 @@ from mononerf.predict.viewer import export_viewer
 
 MIN_POSE_FRAMES = 3
 DEPTH_SOURCES = ("rendered", "monocular")
+OUTPUTS = ("depth", "depth_preview", "trajectory.txt", "trajectory.png", "novel_views", "viewer", "summary.json")
 
 console = Console(soft_wrap=True)
+report = logging.getLogger("mononerf.predict.report")  # to predict.log only (conf/predict.yaml)
 
 
 def track(iterable, description: str, total: int | None):
@@ -39,26 +46,72 @@ def track(iterable, description: str, total: int | None):
     return rich_track(iterable, description=description, total=total, console=console, transient=True)
 
 
-def check_options(cfg: DictConfig) -> None:
-    """One-line errors for missing or impossible option values."""
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _integer(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+OPTION_RULES = {  # key: (test of the value, what it must be)
+    "fps": (lambda v: v is None or (_number(v) and v > 0), "a positive frame rate or null"),
+    "input_fps": (lambda v: v is None or (_number(v) and v > 0), "a positive frame rate or null"),
+    "max_frames": (lambda v: v is None or (_integer(v) and v >= 1), "a positive integer or null"),
+    "frame": (lambda v: v is None or (_integer(v) and v >= 0), "a kept-frame index (an integer >= 0) or null"),
+    "fov_deg": (lambda v: _number(v) and 0 < v < 180, "in (0, 180) degrees"),
+    "path": (lambda v: v in PATHS, f"one of {', '.join(PATHS)}"),
+    "path_frames": (lambda v: _integer(v) and v >= 2, "an integer >= 2"),
+    "path_scale": (lambda v: _number(v) and v > 0, "a positive number"),
+    "video_fps": (lambda v: _number(v) and v > 0, "a positive frame rate"),
+    "depth_source": (lambda v: v in DEPTH_SOURCES, f"one of {', '.join(DEPTH_SOURCES)}"),
+    "viewer": (lambda v: isinstance(v, bool), "true or false"),
+    "overwrite": (lambda v: isinstance(v, bool), "true or false"),
+    "static_threshold": (lambda v: _number(v) and v >= 0, "a number >= 0"),
+    "batch_size": (lambda v: _integer(v) and v >= 1, "an integer >= 1"),
+    "finetune_steps": (lambda v: _integer(v) and v >= 0, "an integer >= 0"),
+    "lr": (lambda v: _number(v) and v > 0, "a positive number"),
+    "clip_gap": (lambda v: _integer(v) and v >= 1, "an integer >= 1"),
+    "finetune_batch_size": (lambda v: _integer(v) and v >= 1, "an integer >= 1"),
+    "seed": (lambda v: _integer(v), "an integer"),
+}
+
+
+def check_options(cfg: DictConfig) -> torch.device:
+    """One-line errors for missing or impossible option values, before anything is loaded; returns
+    the device."""
     for key in ("input", "ckpt_path"):
         if OmegaConf.is_missing(cfg, key) or cfg[key] in (None, ""):
             usage = "python predict.py input=<video | image folder | image> ckpt_path=<ckpt>"
             raise PredictError(f"{key}: required ({usage})")
-    rules = [
-        ("fps", cfg.fps is None or cfg.fps > 0, "a positive frame rate or null"),
-        ("input_fps", cfg.input_fps is None or cfg.input_fps > 0, "a positive frame rate or null"),
-        ("max_frames", cfg.max_frames is None or cfg.max_frames >= 1, "a positive integer or null"),
-        ("path", cfg.path in PATHS, f"one of {', '.join(PATHS)}"),
-        ("depth_source", cfg.depth_source in DEPTH_SOURCES, f"one of {', '.join(DEPTH_SOURCES)}"),
-        ("finetune_steps", cfg.finetune_steps >= 0, "an integer >= 0"),
-        ("path_frames", cfg.path_frames >= 2, "an integer >= 2"),
-        ("clip_gap", cfg.clip_gap >= 1, "an integer >= 1"),
-        ("batch_size", cfg.batch_size >= 1, "an integer >= 1"),
-    ]
-    for key, ok, allowed in rules:
-        if not ok:
+    for key, (ok, allowed) in OPTION_RULES.items():
+        if not ok(cfg[key]):
             raise PredictError(f"{key}={cfg[key]}: must be {allowed}")
+    if not Path(cfg.input).exists():
+        raise PredictError(f"input={cfg.input}: no such file or folder")
+    try:
+        return resolve_device(cfg.device)
+    except ConfigError as err:
+        raise PredictError(str(err)) from None
+
+
+def clear_outputs(out: Path, overwrite: bool) -> None:
+    """Refuses an ``out`` folder holding an earlier prediction's outputs (``OUTPUTS``), which this
+    run would mix with its own, unless ``overwrite`` (then removes them first)."""
+    earlier = [out / name for name in OUTPUTS if (out / name).exists()]
+    if not earlier:
+        return
+    if not overwrite:
+        raise PredictError(f"out={out}: holds an earlier prediction ({', '.join(p.name for p in earlier)}); "
+                           f"choose another out= or pass overwrite=true to replace it")
+    for path in earlier:
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+
+
+def say(message: str) -> None:
+    """A message on the console and, without rich markup, in the run's ``predict.log``."""
+    console.print(message)
+    report.info(Text.from_markup(message).plain)
 
 
 def check_frames(cfg: DictConfig, count: int, kind: str) -> int:
@@ -81,23 +134,23 @@ def check_frames(cfg: DictConfig, count: int, kind: str) -> int:
 
 def predict(cfg: DictConfig) -> dict:
     """Run the steps of the module docstring; returns the summary (also ``<out>/summary.json``)."""
-    check_options(cfg)
+    device = check_options(cfg)
     out = Path(cfg.out)
-    device = resolve_device(cfg.device)
+    clear_outputs(out, cfg.overwrite)
     loaded = load_checkpoint(cfg.ckpt_path, device, cfg.size)
     module, model = loaded.module, loaded.module.model
     height, width = loaded.size
     origin = "the checkpoint" if loaded.size_from_checkpoint else "size="
-    console.print(f"model: {cfg.ckpt_path} ({model.num_planes} planes), "
+    say(f"model: {cfg.ckpt_path} ({model.num_planes} planes), "
                   f"working resolution {width}x{height} from {origin}")
 
     frames = read_frames(cfg.input, loaded.size, loaded.resize, cfg.fps, cfg.max_frames, cfg.input_fps, track)
     count, images = len(frames.images), frames.images
     source_h, source_w = frames.source_hw
-    console.print(f"input: {cfg.input} ({frames.kind}, {source_w}x{source_h}), {count} frame(s) kept")
+    say(f"input: {cfg.input} ({frames.kind}, {source_w}x{source_h}), {count} frame(s) kept")
     frame = check_frames(cfg, count, frames.kind)
     norm, intrinsics_origin = choose_intrinsics(cfg.intrinsics, cfg.camera_file, cfg.fov_deg, frames.source_hw)
-    console.print(f"intrinsics: {intrinsics_origin}")
+    say(f"intrinsics: {intrinsics_origin}")
     K = working_K(norm, frames.source_hw, frames.box, loaded.size)
 
     out.mkdir(parents=True, exist_ok=True)
@@ -115,7 +168,10 @@ def predict(cfg: DictConfig) -> dict:
     }
     files = summary["files"]
 
-    clips = inference.clip_indices(count, min(int(cfg.clip_gap), (count - 1) // 2)) if count >= MIN_POSE_FRAMES else []
+    gap = min(cfg.clip_gap, (count - 1) // 2)
+    if count >= MIN_POSE_FRAMES and gap < cfg.clip_gap:
+        say(f"clip_gap={cfg.clip_gap} needs {2 * cfg.clip_gap + 1} kept frames, there are {count}: clips use clip_gap={gap}")
+    clips = inference.clip_indices(count, gap) if count >= MIN_POSE_FRAMES else []
     if clips:
         adapt(cfg, module, images, K, clips, summary)
     depths = inference.depth_maps(model, images, K, cfg.batch_size, cfg.depth_source, track)
@@ -139,7 +195,7 @@ def adapt(cfg: DictConfig, module, images: torch.Tensor, K: torch.Tensor, clips:
     before = inference.photometric_error(model, images, K, clips, cfg.batch_size)
     if cfg.finetune_steps == 0:
         summary["photometric_error"] = before
-        console.print(f"photometric error (mean L1 of rendered targets): {before:.4f}")
+        say(f"photometric error (mean L1 of rendered targets): {before:.4f}")
         return
     losses = finetune(module, images, K, clips, int(cfg.finetune_steps), float(cfg.lr),
                       int(cfg.finetune_batch_size), int(cfg.seed), track)
@@ -151,7 +207,7 @@ def adapt(cfg: DictConfig, module, images: torch.Tensor, K: torch.Tensor, clips:
         "photometric_error_before": before,
         "photometric_error_after": after,
     }
-    console.print(f"fine-tuning: {len(losses)} steps; photometric error (mean L1 of rendered targets) "
+    say(f"fine-tuning: {len(losses)} steps; photometric error (mean L1 of rendered targets) "
                   f"{before:.4f} before, {after:.4f} after")
 
 
@@ -200,5 +256,6 @@ def print_summary(summary: dict, out: Path) -> None:
         else:
             table.add_row(key, str(Path(value).relative_to(out)))
     console.print(table)
+    report.info("written to %s: %s", out, ", ".join(summary["files"]))
     if "pose_warning" in summary:
-        console.print(f"[bold yellow]pose unreliable:[/] {summary['pose_warning']}")
+        say(f"[bold yellow]pose unreliable:[/] {summary['pose_warning']}")

@@ -13,7 +13,7 @@ from hydra import compose, initialize_config_dir
 
 from mononerf.config import ConfigError
 from mononerf.evaluation import io
-from mononerf.evaluation.runner import evaluate
+from mononerf.evaluation.runner import evaluate, resolve_device
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
@@ -156,3 +156,14 @@ def test_results_record_the_resolution_evaluated_at(tmp_path, tiny_checkpoint, n
     results = evaluate(cfg, datamodule=ListDataModule([square_batch(2, 0)]))
     assert results["meta"]["dataset"]["image_size"] == [64, 64]
     assert json.loads((tmp_path / "out" / "results.json").read_text())["dataset"]["image_size"] == [64, 64]
+
+
+def test_devices_are_checked_against_the_machine():
+    assert resolve_device("cpu") == torch.device("cpu")
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    for name in ("gpu", "meta", "cuda:x"):
+        with pytest.raises(ConfigError, match=f"device={name}: must be auto, cpu, cuda or cuda:N"):
+            resolve_device(name)
+    count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    with pytest.raises(ConfigError, match=f"device=cuda:{count}: " + ("no CUDA device" if count == 0 else "there are")):
+        resolve_device(f"cuda:{count}")

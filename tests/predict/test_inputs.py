@@ -1,5 +1,6 @@
 """Reading inputs and choosing intrinsics: subsampling, order, sizes, and one-line errors."""
 
+import logging
 import math
 
 import imageio.v3 as iio
@@ -12,7 +13,7 @@ from datamodules.re10k import parse_camera_file
 from datamodules.transforms import pixel_intrinsics
 from mononerf.predict.checkpoint import working_size
 from mononerf.predict.errors import PredictError
-from mononerf.predict.inputs import keep_at_rate, read_frames
+from mononerf.predict.inputs import decoded, keep_at_rate, read_frames
 from mononerf.predict.intrinsics import choose_intrinsics, fov_intrinsics, parse_intrinsics, working_K
 
 
@@ -55,17 +56,39 @@ def test_unusable_inputs_raise_one_line(tmp_path, scene_frames):
     iio.imwrite(tmp_path / "sizes" / "a.png", scene_frames[0])
     iio.imwrite(tmp_path / "sizes" / "b.png", scene_frames[0][:32])
     (tmp_path / "clip.xyz").write_text("?")
+    (tmp_path / "blank.mp4").write_bytes(b"")
+    (tmp_path / "stems").mkdir()
+    for name in ("a.png", "a.jpg"):
+        iio.imwrite(tmp_path / "stems" / name, scene_frames[0])
+    (tmp_path / "corrupt").mkdir()
+    iio.imwrite(tmp_path / "corrupt" / "a.png", scene_frames[0])
+    (tmp_path / "corrupt" / "b.png").write_bytes(b"\x89PNG not really")
     cases = {
         tmp_path / "missing.mp4": "no such file",
         broken: "cannot read the video",
+        tmp_path / "blank.mp4": "the file is empty",
         tmp_path / "empty": "holds no images",
         tmp_path / "sizes": "share one size",
-        tmp_path / "clip.xyz": "not a video",
+        tmp_path / "clip.xyz": r"not a video \(.mp4.*\), image \(.png.*\.ppm.*\) or folder",
+        tmp_path / "stems": "a.jpg and a.png share the name a, which names their outputs",
+        tmp_path / "corrupt": "b.png",
     }
     for path, problem in cases.items():
         with pytest.raises(PredictError, match=problem) as info:
             read_frames(path, (64, 64))
         assert str(path) in str(info.value) and "\n" not in str(info.value)
+    with pytest.raises(PredictError) as info:  # one image: its path once
+        read_frames(tmp_path / "corrupt" / "b.png", (64, 64))
+    assert str(info.value).count("b.png") == 1
+    assert "The recording" not in str(pytest.raises(PredictError, read_frames, broken, (64, 64)).value)
+
+
+def test_a_video_ending_before_its_header_says_is_logged(tmp_path, scene_frames, caplog):
+    video = write_video(tmp_path / "clip.mp4", scene_frames[:6])
+    with caplog.at_level(logging.WARNING, logger="mononerf.predict.inputs"):
+        assert len(list(decoded(video, 6))) == 6 and not caplog.records
+        assert len(list(decoded(video, 30))) == 6
+    assert "ended after 6 frames, its header gives about 30" in caplog.text
 
 
 def test_zero_frame_video(tmp_path, scene_frames):
@@ -89,6 +112,38 @@ def test_pixel_and_normalised_intrinsics_agree():
 def test_wrong_intrinsics_format(value):
     with pytest.raises(PredictError, match="intrinsics=.*fx,fy,cx,cy"):
         parse_intrinsics(value, (360, 540))
+
+
+@pytest.mark.parametrize(
+    "value, problem",
+    [
+        ("1.2,1.6,272,184", "1.2 px gives a 179.49 deg horizontal field of view"),  # normalised focals, pixel centre
+        ("500,500,-270,180", "principal point cx=-270.0 cy=180.0 px lies outside the 540x360"),
+        ("1400,1400,960,540", "principal point cx=960.0 cy=540.0 px lies outside"),  # another camera's pixels
+        ("100000,100000,270,180", "0.31 deg horizontal field of view"),
+    ],
+)
+def test_implausible_intrinsics_are_refused(value, problem):
+    with pytest.raises(PredictError, match=f"intrinsics={value}: .*{problem}.*in pixels at the input resolution"):
+        choose_intrinsics(value, None, 60, (360, 540))
+
+
+def test_unusable_camera_files_are_named_with_the_problem(tmp_path):
+    pose = " 1 0 0 0 0 1 0 0 0 0 1 0"
+    cases = {
+        "negative.txt": (f"https://example\n300000 -0.9 0.9 0.5 0.5 0 0{pose}\n", r"negative.txt:2: fx fy cx cy must be .* got -0.9"),
+        "words.txt": (f"300000 a b c d 0 0{pose}\n", r"words.txt:1: fx fy cx cy must be numbers"),
+        "pixels.txt": (f"300000 900 900 270 180 0 0{pose}\n", "principal point .* outside .* normalised intrinsics"),
+    }
+    for name, (text, problem) in cases.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(PredictError, match=problem):
+            choose_intrinsics(None, tmp_path / name, 60, (360, 540))
+    (tmp_path / "binary.txt").write_bytes(b"\xff\xfe\x00binary")
+    with pytest.raises(PredictError, match="binary.txt: not a text file"):
+        choose_intrinsics(None, tmp_path / "binary.txt", 60, (360, 540))
+    with pytest.raises(PredictError, match="is a folder"):
+        choose_intrinsics(None, tmp_path, 60, (360, 540))
 
 
 def test_camera_file_and_field_of_view(shared_data):

@@ -72,7 +72,7 @@ def test_single_image_gives_depth_and_novel_views_only(tmp_path, tiny_checkpoint
     assert iio.imread(tmp_path / "novel_views" / "zoom.mp4", plugin="FFMPEG").shape[0] == 6
     assert summary["intrinsics"].startswith("given intrinsics: fx=495.6")
     with pytest.raises(PredictError, match="needs a video of at least 3 frames"):
-        run(tmp_path, tiny_checkpoint, image, "finetune_steps=1")
+        run(tmp_path / "again", tiny_checkpoint, image, "finetune_steps=1")
 
 
 def test_finetuning_reports_before_and_after(tmp_path, tiny_checkpoint, scene_video):
@@ -113,12 +113,43 @@ def test_bad_input_raises_one_line(tmp_path, tiny_checkpoint, scene_frames, scen
         assert "\n" not in str(info.value)
 
 
+@pytest.mark.parametrize(
+    "override, problem",
+    [
+        ("finetune_steps=abc", "finetune_steps=abc: must be an integer >= 0"),
+        ("max_frames=2.5", "max_frames=2.5: must be a positive integer or null"),
+        ("lr=abc", "lr=abc: must be a positive number"),
+        ("finetune_batch_size=0", "finetune_batch_size=0: must be an integer >= 1"),
+        ("path_scale=-1", "path_scale=-1: must be a positive number"),
+        ("video_fps=0", "video_fps=0: must be a positive frame rate"),
+        ("static_threshold=abc", "static_threshold=abc: must be a number >= 0"),
+        ("device=gpu", "device=gpu: must be auto, cpu, cuda or cuda:N"),
+        ("input=/nonexistent/clip.mp4", "input=/nonexistent/clip.mp4: no such file or folder"),
+    ],
+)
+def test_options_are_checked_before_the_checkpoint_is_read(tmp_path, scene_video, override, problem):
+    with pytest.raises(PredictError, match=problem):  # the checkpoint does not exist: it is never read
+        run(tmp_path / "out", tmp_path / "missing.ckpt", scene_video, override)
+
+
+def test_an_earlier_prediction_is_kept_unless_overwritten(tmp_path, tiny_checkpoint, scene_video, capsys):
+    out = tmp_path / "out"
+    run(out, tiny_checkpoint, scene_video, "clip_gap=5")
+    assert "clip_gap=5 needs 11 kept frames, there are 6: clips use clip_gap=2" in capsys.readouterr().out
+    with pytest.raises(PredictError, match="holds an earlier prediction .*depth.*summary.json.*overwrite=true"):
+        run(out, tiny_checkpoint, scene_video, "max_frames=4")
+    summary = run(out, tiny_checkpoint, scene_video, "max_frames=4", "overwrite=true")
+    assert summary["frames"] == 4 and len(list((out / "depth").iterdir())) == 4
+
+
 def test_command_line(tmp_path, tiny_checkpoint, scene_video):
     command = [sys.executable, "predict.py", f"input={scene_video}", f"ckpt_path={tiny_checkpoint}",
                f"out={tmp_path / 'cli'}", "path_frames=4", "intrinsics=60,60,32,32"]
     done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
     assert "intrinsics: given intrinsics: fx=60.0" in done.stdout and "trajectory.txt" in done.stdout
+    log = (tmp_path / "cli" / "predict.log").read_text()  # the messages, once each, without the table
+    assert log.count("intrinsics: given intrinsics: fx=60.0") == 1 and "written to" in log
     failed = subprocess.run([*command, "fps=0"], cwd=ROOT, capture_output=True, text=True)
     assert failed.returncode != 0 and "Traceback" not in failed.stderr
     assert failed.stderr.strip().splitlines() == ["error: fps=0: must be a positive frame rate or null"]
