@@ -17,6 +17,7 @@ pose_encoder:
   depth: 18               # ResNet depth: 18, 34, 50
   pretrained: false
   output_scale: 0.01      # small-motion initialisation of the pose head
+  time_order: true        # the earlier frame first (T_s2t inverted where the target precedes the source)
 mpi_decoder:
   channels: [16, 32, 64, 128, 256]
   pe_freqs: 10            # PE(d) = [d, sin(2^k d), cos(2^k d)], k < pe_freqs -> 21 dims

@@ -39,6 +39,7 @@ def split_pairs(batch: dict) -> dict:
         "K_tgt": batch["K"][idx, t],
         "T_s2t": relative_pose(batch["c2w"][idx, s], batch["c2w"][idx, t]),
         "target_ids": [ids[j] for ids, j in zip(batch["frame_ids"], t.tolist())],
+        "target_first": t < s,  # the target frame precedes the source in the video
     }
     if "depth" in batch:
         pair["source_depth"] = [d[j] for d, j in zip(batch["depth"], s.tolist())]
@@ -95,7 +96,7 @@ class NVSEvaluation(Evaluation):
             rendered = self.model.render_source_depth(mpi, pair["K_src"])
             return torch.stack([median_depth_ratio(r, g) for r, g in zip(rendered, pair["source_depth"])])
         gt_norm = pair["T_s2t"][:, :3, 3].norm(dim=-1)
-        pred_norm = self.model.predict_pose(pair["source"], pair["target"])[:, :3, 3].norm(dim=-1)
+        pred_norm = self.model.predict_pose(pair["source"], pair["target"], pair["target_first"])[:, :3, 3].norm(dim=-1)
         return torch.where(gt_norm > 1e-9, pred_norm / gt_norm.clamp_min(1e-9), torch.ones_like(gt_norm))
 
     def render(self, pair: dict) -> torch.Tensor:

@@ -114,7 +114,7 @@ class PoseEvaluation(Evaluation):
         baseline, straight = self.baseline.compute(), self.constant_velocity.compute()
         return self.metrics.compute(), {
             **{name: baseline[name] for name in ATE_NAMES},
-            **{f"constant_velocity_{name}": straight[name] for name in ATE_NAMES},
+            **{f"constant_velocity_{name}": straight[name] for name in (*ATE_NAMES, "rpe_trans_dir_deg")},
         }
 
     def to(self, device: torch.device) -> "PoseEvaluation":

@@ -128,6 +128,7 @@ HEADLINES = {
     "pose": [
         ("ate_rmse", "ate_rmse", "zero motion"),
         ("ate_rmse", "constant_velocity_ate_rmse", "constant velocity"),
+        ("rpe_trans_dir_deg", "constant_velocity_rpe_trans_dir_deg", "constant velocity"),  # step direction, no alignment
     ],
     "nvs": [("psnr", "psnr", "copy source"), ("ssim", "ssim", "copy source"), ("lpips", "lpips", "copy source")],
 }

@@ -81,9 +81,12 @@ class MonoNeRF(nn.Module):
         """Monocular depth D_s, (B,1,H,W), model units."""
         return self.depth_encoder(image)["depth"][0]
 
-    def predict_pose(self, source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """T_s2t (B,4,4) mapping source-camera points to target-camera points."""
-        return self.pose_encoder(source, target)[0]
+    def predict_pose(
+        self, source: torch.Tensor, target: torch.Tensor, target_first: torch.Tensor | bool = False
+    ) -> torch.Tensor:
+        """T_s2t (B,4,4) mapping source-camera points to target-camera points; ``target_first``
+        (bool or (B,) bool): the target frame precedes the source in the video."""
+        return self.pose_encoder(source, target, target_first)[0]
 
     def build_mpi(self, image: torch.Tensor) -> MPI:
         """Full-resolution MPI of source images (B,3,H,W)."""
@@ -116,7 +119,8 @@ class MonoNeRF(nn.Module):
 
         enc, mpis = self.encode(source)
         tgt_images = images[:, targets].flatten(0, 1)  # (B·M,3,H,W)
-        T, vec = self.pose_encoder(source.repeat_interleave(M, 0), tgt_images)
+        target_first = torch.tensor([j < s for j in targets], device=images.device).repeat(B)
+        T, vec = self.pose_encoder(source.repeat_interleave(M, 0), tgt_images, target_first)
 
         out = {"mono_disp": enc["disp"], "mono_depth": enc["depth"], "source": [], "target": []}
         K_t = K[:, targets].flatten(0, 1)

@@ -1,10 +1,10 @@
-"""Pose encoder: ResNet over the 6-channel stack [I_s, I_t] → T_s2t (axis-angle + translation)."""
+"""Pose encoder: ResNet over a 6-channel stack of source and target → T_s2t (axis-angle + translation)."""
 
 import torch
 import torch.nn as nn
 import torchvision
 
-from mononerf.geometry.poses import pose_from_axis_angle
+from mononerf.geometry.poses import invert_rigid, pose_from_axis_angle
 from mononerf.precision import full_precision
 
 RESNETS = {18: "resnet18", 34: "resnet34", 50: "resnet50"}
@@ -13,15 +13,24 @@ RESNETS = {18: "resnet18", 34: "resnet34", 50: "resnet50"}
 class PoseEncoder(nn.Module):
     """Relative pose network.
 
-    ``forward(source, target)`` with images (B,3,H,W) in [0,1] returns ``T_s2t`` (B,4,4), the
-    transform taking source-camera points to target-camera points, plus the raw 6-vector
-    ``[axis-angle, translation]``. The output is scaled by ``output_scale`` (0.01), so training
-    starts near zero motion. It runs in float32 under autocast (in bf16 its gradients deviated by
-    38 % from float32's; ``MnasNetBackbone``).
+    ``forward(source, target, target_first)`` with images (B,3,H,W) in [0,1] returns ``T_s2t``
+    (B,4,4), the transform taking source-camera points to target-camera points, plus the raw
+    6-vector ``[axis-angle, translation]`` of the pair as the network saw it. The output is scaled
+    by ``output_scale`` (0.01), so training starts near zero motion. It runs in float32 under
+    autocast (in bf16 its gradients deviated by 38 % from float32's; ``MnasNetBackbone``).
+
+    With ``time_order`` the network always sees the earlier frame first, as monodepth2's does:
+    where the target precedes the source (``target_first``, (B,) bool), it predicts the pose of
+    ``[I_t, I_s]`` and ``T_s2t`` is its inverse. Fed the source first whatever the order, the
+    network has to tell from the images which frame came first, and on the synthetic rooms it
+    did not learn the direction of motion (README, "Choices not fixed by the paper"). The default
+    ``False`` is the encoder as first built, which checkpoints without this setting were trained
+    with; the configs set ``true``.
     """
 
-    def __init__(self, depth: int = 18, pretrained: bool = False, output_scale: float = 0.01):
+    def __init__(self, depth: int = 18, pretrained: bool = False, output_scale: float = 0.01, time_order: bool = False):
         super().__init__()
+        self.time_order = time_order
         if depth not in RESNETS:
             raise ValueError(f"model.pose_encoder.depth must be one of {sorted(RESNETS)}, got {depth}")
         resnet = getattr(torchvision.models, RESNETS[depth])(weights="DEFAULT" if pretrained else None)
@@ -40,7 +49,17 @@ class PoseEncoder(nn.Module):
         self.output_scale = output_scale
 
     @full_precision
-    def forward(self, source: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x = (torch.cat([source, target], dim=1) - 0.45) / 0.225
+    def forward(
+        self, source: torch.Tensor, target: torch.Tensor, target_first: torch.Tensor | bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        if not self.time_order:
+            return self.pose(source, target)
+        swap = torch.as_tensor(target_first, device=source.device).expand(source.shape[0])[:, None, None, None]
+        T, vec = self.pose(torch.where(swap, target, source), torch.where(swap, source, target))
+        return torch.where(swap[..., 0], invert_rigid(T), T), vec
+
+    def pose(self, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(T_first2second (B,4,4), raw 6-vector) of the stack ``[first, second]``."""
+        x = (torch.cat([first, second], dim=1) - 0.45) / 0.225
         vec = self.decoder(self.encoder(x)).mean(dim=(2, 3)) * self.output_scale
         return pose_from_axis_angle(vec[:, :3], vec[:, 3:]), vec

@@ -51,7 +51,7 @@ class StubModel(nn.Module):
     def predict_depth(self, image):
         return torch.full_like(image[:, :1], self.depth)
 
-    def predict_pose(self, source, target):
+    def predict_pose(self, source, target, target_first=False):
         T = torch.eye(4, device=source.device).repeat(source.shape[0], 1, 1)
         if self.translation is not None:
             T[:, :3, 3] = torch.as_tensor(self.translation, dtype=T.dtype)

@@ -48,6 +48,13 @@ def test_identity_model_scores_like_the_zero_motion_baseline(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["seqA_000000.png", "seqB_000000.png"]
 
 
+def test_a_model_moving_straight_ahead_scores_like_the_constant_velocity_baseline():
+    metrics, baseline = run(PoseEvaluation(StubModel(translation=[0.0, 0.0, -0.5])))  # X_t = X_s - 0.5 z: forward
+    for name in (*ATE_NAMES, "rpe_trans_dir_deg"):
+        assert metrics[name].item() == pytest.approx(baseline[f"constant_velocity_{name}"].item(), rel=1e-6), name
+    assert 0 < baseline["constant_velocity_rpe_trans_dir_deg"].item() < 180
+
+
 def test_exported_similar_gt_scores_perfectly(tmp_path):
     for seq, clips in (("seqA", [batches()[0]["c2w"][0], batches()[1]["c2w"][0]]), ("seqB", [batches()[0]["c2w"][1]])):
         c2w = torch.cat([similarity(c.double()) for c in clips])

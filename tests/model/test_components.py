@@ -160,3 +160,21 @@ def test_encoders_run_in_float32_and_the_mpi_decoder_in_bf16_under_autocast():
         assert ours.dtype == torch.float32 and torch.equal(ours, ref)
     assert T_bf16.dtype == torch.float32 and torch.equal(T_bf16, T)
     assert mpi.rgb.dtype == torch.bfloat16
+
+
+def test_pose_encoder_sees_the_earlier_frame_first_with_time_order():
+    from mononerf.geometry.poses import invert_rigid
+    from mononerf.models.pose_encoder import PoseEncoder
+
+    torch.manual_seed(0)
+    ordered = PoseEncoder(depth=18, output_scale=1.0, time_order=True).eval()
+    a, b = torch.rand(2, 3, 64, 64), torch.rand(2, 3, 64, 64)
+    with torch.no_grad():
+        forward, backward = ordered.pose(a, b)[0], ordered.pose(b, a)[0]
+        assert not torch.allclose(forward, invert_rigid(backward), atol=1e-3)  # the network is not symmetric
+        T = ordered(a, b, torch.tensor([False, True]))[0]
+        torch.testing.assert_close(T[0], forward[0])
+        torch.testing.assert_close(T[1], invert_rigid(backward)[1])  # pose of [b, a], inverted
+        source_first = PoseEncoder(depth=18, output_scale=1.0, time_order=False).eval()
+        source_first.load_state_dict(ordered.state_dict())
+        torch.testing.assert_close(source_first(a, b, True)[0], forward)  # the order is ignored
