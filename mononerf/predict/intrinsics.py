@@ -53,8 +53,8 @@ def camera_file_intrinsics(path: str | Path) -> np.ndarray:
         try:
             values = np.array([float(v) for v in fields[1:5]], dtype=np.float64)
         except ValueError:
-            values = np.array([np.nan])
-        if values.shape != (4,) or not np.all(np.isfinite(values)) or values[0] <= 0 or values[1] <= 0:
+            values = np.full(4, np.nan)
+        if not np.all(np.isfinite(values)) or values[0] <= 0 or values[1] <= 0:
             raise PredictError(f"camera_file={path}:{number}: fx fy cx cy must be numbers with fx, fy > 0, "
                                f"got {' '.join(fields[1:5])}")
         return values

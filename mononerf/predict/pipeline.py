@@ -141,8 +141,7 @@ def predict(cfg: DictConfig) -> dict:
     module, model = loaded.module, loaded.module.model
     height, width = loaded.size
     origin = "the checkpoint" if loaded.size_from_checkpoint else "size="
-    say(f"model: {cfg.ckpt_path} ({model.num_planes} planes), "
-                  f"working resolution {width}x{height} from {origin}")
+    say(f"model: {cfg.ckpt_path} ({model.num_planes} planes), working resolution {width}x{height} from {origin}")
 
     frames = read_frames(cfg.input, loaded.size, loaded.resize, cfg.fps, cfg.max_frames, cfg.input_fps, track)
     count, images = len(frames.images), frames.images
@@ -208,7 +207,7 @@ def adapt(cfg: DictConfig, module, images: torch.Tensor, K: torch.Tensor, clips:
         "photometric_error_after": after,
     }
     say(f"fine-tuning: {len(losses)} steps; photometric error (mean L1 of rendered targets) "
-                  f"{before:.4f} before, {after:.4f} after")
+        f"{before:.4f} before, {after:.4f} after")
 
 
 def write_trajectory(cfg: DictConfig, model, frames, out: Path, summary: dict) -> torch.Tensor:
