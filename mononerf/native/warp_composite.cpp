@@ -334,26 +334,70 @@ struct Taps {
     sample(plane, v, dx, dy);
     return v;
   }
+};
 
-  // Adds the bilinear shares of the 4 channel gradients g[ch] of the first n lanes into acc, a
-  // plane's gradient with the channels interleaved (pixel p's 4 channels at acc[4p]): one vector
-  // update per neighbour instead of four scalar ones.
-  inline void scatter(scalar_t* acc, const V* g, int n) const {
-    typedef scalar_t Q __attribute__((vector_size(4 * sizeof(scalar_t))));
-    const V w01 = wx * (1 - wy), w00 = (1 - wy) - w01, w11 = wx * wy, w10 = wy - w11;
-    const auto add = [](scalar_t* pixel, Q value) {
-      Q sum;
-      std::memcpy(&sum, pixel, sizeof sum);
-      sum += value;
-      std::memcpy(pixel, &sum, sizeof sum);
-    };
+// Adds the bilinear shares of sample gradients into a plane's gradient acc (pixel p's 4 channels
+// at acc[4p]), sample by sample, one vector update per neighbour. Consecutive samples mostly have
+// the same 2 x 2 neighbours or the ones a column to the right (target pixels along a row sample
+// source pixels along a row), so the last sample's neighbours are held in registers: a sample on
+// the same ones adds to them, one a column further writes the left two back and reads the next two,
+// any other writes all four back. Every pixel's sum takes its terms in the same order as updating
+// memory sample by sample (the same result, bit for bit), but no update waits for the store of the
+// one before. flush() writes the held neighbours back.
+template <typename scalar_t>
+class Scatter {
+  typedef typename Simd<scalar_t>::V V;
+  typedef scalar_t Q __attribute__((vector_size(4 * sizeof(scalar_t))));
+  scalar_t* acc_;
+  int64_t W_;
+  int64_t at_ = -1;  // the held upper-left neighbour, −1 for none
+  Q n00_, n01_, n10_, n11_;
+
+  Q load(int64_t p) const {
+    Q q;
+    std::memcpy(&q, acc_ + 4 * p, sizeof q);
+    return q;
+  }
+  void store(int64_t p, Q q) { std::memcpy(acc_ + 4 * p, &q, sizeof q); }
+
+ public:
+  Scatter(scalar_t* acc, int64_t W) : acc_(acc), W_(W) {}
+
+  void flush() {
+    if (at_ < 0) return;
+    store(at_, n00_);
+    store(at_ + 1, n01_);
+    store(at_ + W_, n10_);
+    store(at_ + W_ + 1, n11_);
+    at_ = -1;
+  }
+
+  // The 4 channel gradients g[ch] of the first n lanes, sampled through taps.
+  void add(const Taps<scalar_t>& taps, const V* g, int n) {
+    const V w01 = taps.wx * (1 - taps.wy), w00 = (1 - taps.wy) - w01, w11 = taps.wx * taps.wy, w10 = taps.wy - w11;
     for (int l = 0; l < n; ++l) {
+      const int64_t o = taps.o00[l];
+      if (at_ >= 0 && o == at_ + 1) {  // then W ≥ 3 (with W = 2 every tap is on column 0): o + 1 is not held
+        store(at_, n00_);
+        store(at_ + W_, n10_);
+        n00_ = n01_;
+        n10_ = n11_;
+        n01_ = load(o + 1);
+        n11_ = load(o + W_ + 1);
+        at_ = o;
+      } else if (o != at_) {
+        flush();
+        n00_ = load(o);
+        n01_ = load(o + 1);
+        n10_ = load(o + W_);
+        n11_ = load(o + W_ + 1);
+        at_ = o;
+      }
       const Q gl = {g[0][l], g[1][l], g[2][l], g[3][l]};
-      scalar_t *top = acc + 4 * int64_t(o00[l]), *bottom = acc + 4 * int64_t(o10[l]);
-      add(top, gl * w00[l]);
-      add(top + 4, gl * w01[l]);
-      add(bottom, gl * w10[l]);
-      add(bottom + 4, gl * w11[l]);
+      n00_ += gl * w00[l];
+      n01_ += gl * w01[l];
+      n10_ += gl * w10[l];
+      n11_ += gl * w11[l];
     }
   }
 };
@@ -547,17 +591,23 @@ struct Tile {
         px(pixel_tile<scalar_t>(s, in, b, v0, std::make_index_sequence<kTile>())) {}
 };
 
-// Offset of (image b, vector of target pixels, plane j) in a per-sample buffer (B, vectors, D,
-// values, L), where a vector's planes are contiguous. Two such buffers: the samples the forward
-// keeps for the backward (4 values: the R, G, B samples and T_{j+1}, the transmittance behind the
-// plane, negated where the log-transmittance is clamped at log_t_min, there its gradient being 0),
-// and the backward's sample gradients for its scatter pass (2 values: the weight w and dL/dσ).
+// Offset of (image b, vector of target pixels, plane j) in the samples the forward keeps for the
+// backward, (B, vectors, D, 4, L), where a vector's planes are contiguous (the order both passes
+// walk them in): the R, G, B samples and T_{j+1}, the transmittance behind the plane, negated where
+// the log-transmittance is clamped at log_t_min, there its gradient being 0.
 template <typename scalar_t>
-inline int64_t sample_offset(const Sizes& s, int64_t b, int64_t vector, int64_t j, int values) {
-  return ((b * s.vectors + vector) * s.D + j) * values * Simd<scalar_t>::L;
+inline int64_t kept_offset(const Sizes& s, int64_t b, int64_t vector, int64_t j) {
+  return ((b * s.vectors + vector) * s.D + j) * 4 * Simd<scalar_t>::L;
 }
 
-// kept: null, or the (B, vectors, D, 4, L) buffer the samples are written to (sample_offset).
+// Offset of (image b, plane j, vector) in the backward's sample gradients, (B, D, vectors, 2, L):
+// the weight w and dL/dσ, a plane's contiguous, since the scatter pass reads them plane by plane.
+template <typename scalar_t>
+inline int64_t gradient_offset(const Sizes& s, int64_t b, int64_t j, int64_t vector) {
+  return ((b * s.D + j) * s.vectors + vector) * 2 * Simd<scalar_t>::L;
+}
+
+// kept: null, or the (B, vectors, D, 4, L) buffer the samples are written to (kept_offset).
 template <typename scalar_t, bool pixel_major>
 void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, scalar_t* depth, scalar_t* opacity, scalar_t* valid,
                     scalar_t* kept) {
@@ -589,7 +639,7 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
           q.log_t -= c[3] * px.delta(j);
           const V t_next = px.transmittance(q.log_t);
           if (kept) {
-            scalar_t* block = kept + sample_offset<scalar_t>(s, b, tile.v0 + k, j, 4);
+            scalar_t* block = kept + kept_offset<scalar_t>(s, b, tile.v0 + k, j);
             for (int ch = 0; ch < 3; ++ch) store_streaming(block + ch * L, c[ch]);
             store_streaming(block + 3 * L, q.log_t < in.log_t_min ? -t_next : t_next);
           }
@@ -623,7 +673,7 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
 // The image (B, 3, HW), depth, opacity and the number of planes whose sample lies inside the source
 // image (B, HW) of planar (rgb, sigma) or pixel-major planes (the other undefined), the rest of the
 // inputs checked into s; with `keep` (planar planes only), also the samples for the backward
-// (sample_offset), else an undefined tensor.
+// (kept_offset), else an undefined tensor.
 using Rendered = std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor>;
 Rendered render(const Sizes& s, const at::Tensor& rgb, const at::Tensor& sigma, const at::Tensor& planes, const at::Tensor& u,
                 const at::Tensor& v, const at::Tensor& disparity, const at::Tensor& gaps, const at::Tensor& scale, const at::Tensor& numer,
@@ -684,7 +734,7 @@ struct Grads {
   // scratch (B, vectors, D, 2, L): per vector of target pixels and plane, the weight w and dL/dσ of
   // the sample; a vector's planes are contiguous, so pass 1 writes one sequential stream
   scalar_t* samples;
-  const scalar_t* kept;  // the forward's samples (sample_offset); null with geometry, which samples again
+  const scalar_t* kept;  // the forward's samples (kept_offset); null with geometry, which samples again
 };
 
 // Gradients of sum(g_rgb * rgb) + sum(g_depth * depth) + sum(g_opacity * opacity). With
@@ -702,7 +752,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
   // 1. Per tile of target-pixel vectors (kBackwardTile): the samples near to far (read from
   // gr.kept, or sampled again with geometry), then per vector the compositing gradient far to near,
   // into gr.samples, the per-pixel gradients and per-vector partial sums of the per-plane ones.
-  const auto sample_block = [&](int64_t b, int64_t vector, int64_t j) { return gr.samples + sample_offset<scalar_t>(s, b, vector, j, 2); };
+  const auto sample_block = [&](int64_t b, int64_t vector, int64_t j) { return gr.samples + gradient_offset<scalar_t>(s, b, j, vector); };
   at::parallel_for(0, s.B * tiles_per_image<kTile>(s), 1, [&](int64_t begin, int64_t end) {
     // per vector of the tile and plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and
     // (geometry) their grid derivatives
@@ -724,7 +774,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
             T[j + 1] = px.transmittance(log_t[k]);
             T_grad[j + 1] = log_t[k] < in.log_t_min ? V{} : T[j + 1];
           } else {  // read what the forward kept (σ's sample is not needed without geometry)
-            const scalar_t* block = gr.kept + sample_offset<scalar_t>(s, b, tile.v0 + k, j, 4);
+            const scalar_t* block = gr.kept + kept_offset<scalar_t>(s, b, tile.v0 + k, j);
             std::memcpy(&c[4 * j], block, 3 * sizeof(V));
             V t;
             std::memcpy(&t, block + 3 * L, sizeof t);
@@ -800,26 +850,25 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
 #endif
   });
 
-  // 2. One plane per task: scatter the sample gradients through the bilinear taps. A plane's blocks
-  // of gr.samples are D·2·L apart, too far for the hardware prefetcher: 4 vectors ahead.
+  // 2. One plane per task: scatter the sample gradients (read in order, gradient_offset) through the
+  // bilinear taps.
   at::parallel_for(0, s.B * D, 1, [&](int64_t begin, int64_t end) {
     std::vector<scalar_t> acc(4 * HW);  // the plane's gradient, channels interleaved
     for (int64_t task = begin; task < end; ++task) {
       const int64_t b = task / D, j = task % D;
       const scalar_t* g_rgb_image = gr.rgb + b * 3 * HW;
       std::fill(acc.begin(), acc.end(), scalar_t(0));
+      Scatter<scalar_t> scatter(acc.data(), s.W);
       for (int64_t p0 = 0; p0 < HW; p0 += L) {
         const Pixels<scalar_t> px(s, in, b, p0);
         const scalar_t* block = sample_block(b, p0 / L, j);
-#if defined(__AVX2__)
-        _mm_prefetch(reinterpret_cast<const char*>(block + 4 * D * 2 * L), _MM_HINT_T0);
-#endif
         V w, g_sigma;
         std::memcpy(&w, block, sizeof w);
         std::memcpy(&g_sigma, block + L, sizeof g_sigma);
         const V g[4] = {w * lanes(g_rgb_image, p0, HW), w * lanes(g_rgb_image + HW, p0, HW), w * lanes(g_rgb_image + 2 * HW, p0, HW), g_sigma};
-        px.taps(j).scatter(acc.data(), g, px.n);
+        scatter.add(px.taps(j), g, px.n);
       }
+      scatter.flush();
       scalar_t *g_rgb = gr.plane_rgb + task * 3 * HW, *g_sigma = gr.plane_sigma + task * HW;
       for (int64_t p = 0; p < HW; ++p) {
         for (int ch = 0; ch < 3; ++ch) g_rgb[ch * HW + p] = acc[4 * p + ch];
@@ -850,7 +899,7 @@ std::vector<at::Tensor> backward(
   at::Tensor partials = geometry ? at::empty({s.B, s.vectors, 2, s.D}, rgb.options()) : at::Tensor();
   AT_DISPATCH_FLOATING_TYPES(rgb.scalar_type(), "warp_composite_backward", [&] {
     const auto ptr = [](const at::Tensor& x) { return x.defined() ? x.data_ptr<scalar_t>() : nullptr; };
-    const at::Tensor g_samples = at::empty({s.B, s.vectors, s.D, 2, Simd<scalar_t>::L}, rgb.options());
+    const at::Tensor g_samples = at::empty({s.B, s.D, s.vectors, 2, Simd<scalar_t>::L}, rgb.options());  // gradient_offset
     const Grads<scalar_t> grads{g_image.data_ptr<scalar_t>(), g_depth.data_ptr<scalar_t>(), g_opacity.data_ptr<scalar_t>(),
                                 g_rgb.data_ptr<scalar_t>(), g_sigma.data_ptr<scalar_t>(), ptr(g_u), ptr(g_v), ptr(g_scale),
                                 ptr(g_denom), ptr(partials), g_samples.data_ptr<scalar_t>(),
