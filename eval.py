@@ -9,6 +9,7 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
+from datamodules.errors import DATA_ERRORS
 from mononerf.config import ConfigError
 from mononerf.evaluation.io import PredictionError
 from mononerf.evaluation.runner import evaluate
@@ -19,7 +20,7 @@ from mononerf.lit.checkpoint_io import CheckpointError
 def main(cfg: DictConfig) -> None:
     try:
         evaluate(cfg)
-    except (ConfigError, CheckpointError, PredictionError) as err:  # one line, not Hydra's traceback
+    except (ConfigError, CheckpointError, PredictionError, *DATA_ERRORS) as err:  # one line, not Hydra's traceback
         sys.exit(f"{type(err).__name__}: {err}")
 
 

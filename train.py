@@ -12,6 +12,7 @@ import lightning.pytorch as pl
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from datamodules.errors import DATA_ERRORS
 from mononerf.config import ConfigError, build_module, check_resumable, validate
 from mononerf.lit.checkpoint_io import CheckpointError
 from mononerf.sweep import run_job
@@ -69,7 +70,7 @@ def main(cfg: DictConfig) -> float | None:
         if ckpt_path is not None:  # also before a finished run's stored metrics are returned
             check_resumable(cfg, ckpt_path)
         metrics = run_job(cfg, lambda job_cfg: train(job_cfg, ckpt_path))
-    except (ConfigError, CheckpointError) as err:  # one line, not Hydra's traceback
+    except (ConfigError, CheckpointError, *DATA_ERRORS) as err:  # one line, not Hydra's traceback
         sys.exit(f"{type(err).__name__}: {err}")
     return metrics.get("val/loss")
 

@@ -35,7 +35,7 @@ from torch.utils.data import DataLoader
 from datamodules import nyu, re10k, scannet
 from datamodules.clips import Clip, depth_frames, listed_pairs, nvs_pairs, pose_clips, training_clips
 from datamodules.dataset import ClipDataset, collate_samples
-from datamodules.errors import DataWarning
+from datamodules.errors import DataConfigError, DataWarning
 from datamodules.loaders import EpochShuffleSampler, ResumableLoader
 from datamodules.sequence import Sequence, SplitReport
 from datamodules.splits import split_by_fraction, subset
@@ -121,9 +121,9 @@ class VideoDataModule(L.LightningDataModule):
             ("depth_size", depth_size, DEPTH_SIZES),
         ):
             if value not in allowed:
-                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+                raise DataConfigError(f"{name} must be one of {allowed}, got {value!r}")
         if not 0.0 < ratio <= 1.0:
-            raise ValueError(f"ratio must be in (0, 1], got {ratio}")
+            raise DataConfigError(f"ratio must be in (0, 1], got {ratio}")
         self.save_hyperparameters()
         self.kind = kind
         self.root = Path(root)
@@ -177,8 +177,14 @@ class VideoDataModule(L.LightningDataModule):
     def _nyu_sequences(self, role: str) -> tuple[list[Sequence], SplitReport]:
         hp = self.hparams
         if role != "test":
-            raise ValueError("NYU Depth v2 is evaluation-only: use task=depth with the test loader")
+            raise DataConfigError("NYU Depth v2 is evaluation-only: use task=depth with the test loader")
         if self.root.is_dir():
+            splits = self.split_files.get("test")
+            if splits is not None and Path(splits).is_file():  # conf/data/nyu.yaml names one by default
+                raise DataConfigError(
+                    f"split_files.test={splits}: a splits.mat selects frames of the labeled .mat, but root={self.root} "
+                    "is a folder of PNG pairs, which is evaluated whole; set split_files.test=null or point root at the .mat"
+                )
             sequence = nyu.load_png_folder(self.root, hp.depth_units, hp.fps)
             return [sequence], SplitReport(self.root.name)
         split = self.split_names["test"]
@@ -242,7 +248,7 @@ class VideoDataModule(L.LightningDataModule):
         self.reports[role] = report
         if not clips and role != "val":
             hint = self._span_hint(self.tasks[role], sequences)
-            raise ValueError(f"no {self.tasks[role]} samples for the {role} loader{hint}.\n{self.summary()}")
+            raise DataConfigError(f"no {self.tasks[role]} samples for the {role} loader{hint}.\n{self.summary()}")
         skip = role != "test"
         return ClipDataset(sequences, clips, self.image_size, hp.resize, hp.depth_size, hp.load_depth, skip)
 

@@ -11,12 +11,21 @@ class DatasetFormatError(ValueError):
     """A dataset file does not follow its format; the message names the file (and line)."""
 
 
+class DataConfigError(ValueError):
+    """Data options that are impossible or contradict the files found; the message names the option."""
+
+
 class FrameReadError(OSError):
     """An image or depth file could not be read or decoded; the message names the file."""
 
 
 class DataWarning(UserWarning):
     """Part of a dataset was skipped (missing frames, invalid poses, unknown pairs)."""
+
+
+# The data layer's errors, each with a message naming the file or option: train.py and eval.py print
+# them as one line instead of a traceback (FileNotFoundError: a missing root or split file).
+DATA_ERRORS = (DataConfigError, DatasetFormatError, FrameReadError, FileNotFoundError)
 
 
 def format_error(path: str | Path, line: int | None, problem: str) -> DatasetFormatError:

@@ -67,16 +67,30 @@ class NYUMatSequence(Sequence):
             return np.ascontiguousarray(mat["depths"][self.indices[index]].T, dtype=np.float32)
 
 
+def _require_hdf5(path: str | Path, expected: str):
+    """FileNotFoundError or DatasetFormatError naming ``path`` unless it is an HDF5 file."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{path}: no such file (expected {expected})")
+    if not h5py.is_hdf5(path):
+        raise format_error(path, None, f"not an HDF5 file (expected {expected})")
+
+
 def read_split_indices(path: str | Path, split: str) -> np.ndarray:
     """0-based frame indices of ``split`` ("train" or "test") from an NYU ``splits.mat``."""
     key = f"{split}Ndxs"
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{path}: no such file (expected the NYU splits.mat)")
     if h5py.is_hdf5(path):
         with h5py.File(path, "r") as mat:
             values = mat[key][()] if key in mat else None
     else:
         from scipy.io import loadmat  # only MATLAB v5 files need SciPy
+        from scipy.io.matlab import MatReadError
 
-        values = loadmat(path).get(key)
+        try:
+            values = loadmat(path).get(key)
+        except (MatReadError, ValueError, TypeError, OSError) as err:
+            raise format_error(path, None, f"not a MATLAB v5 or HDF5 file ({err})") from None
     if values is None:
         raise format_error(path, None, f"no {key} array (splits are 'train' and 'test')")
     return np.asarray(values, dtype=np.int64).reshape(-1) - 1
@@ -86,6 +100,7 @@ def load_mat(
     mat_path: str | Path, splits_path: str | Path | None, split: str, fps: float = 30.0
 ) -> NYUMatSequence:
     """The frames of ``split`` (all 1449 without a splits file) of the labeled ``.mat``."""
+    _require_hdf5(mat_path, "the NYU labeled .mat (MATLAB v7.3) or a folder of PNG pairs")
     with h5py.File(mat_path, "r") as mat:
         for key in ("images", "depths"):
             if key not in mat:

@@ -10,7 +10,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from datamodules.datamodule import VideoDataModule
-from datamodules.errors import DataWarning, FrameReadError
+from datamodules.errors import DataConfigError, DataWarning, FrameReadError
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
@@ -160,8 +160,23 @@ def test_nyu_png_folder_is_test_only(shared_data):
     batch = next(iter(dm.test_dataloader()))
     assert batch["depth"].shape == (2, 1, 1, 480, 640)
     torch.testing.assert_close(batch["c2w"], torch.eye(4).expand(2, 1, 4, 4))
-    with pytest.raises(ValueError, match="evaluation-only"):
+    with pytest.raises(DataConfigError, match="evaluation-only"):
         dm.setup("fit")
+
+
+def test_nyu_png_folder_refuses_a_splits_file(shared_data, tmp_path):
+    """A splits.mat selects frames of the labeled .mat; a PNG folder is evaluated whole, so an
+    existing splits file is refused instead of ignored. A missing one (conf/data/nyu.yaml's default
+    path when only data.root is given) is not in the way."""
+    root = shared_data / "nyu_samples" / "metric3d_nyu_demo"
+    splits = tmp_path / "splits.mat"
+    splits.write_bytes(b"")
+    dm = make(root, kind="nyu", task="depth", depth_size="native", split_files={"test": str(splits)})
+    with pytest.raises(DataConfigError, match=f"split_files.test={splits}: .* is a folder of PNG pairs"):
+        dm.setup("test")
+    dm = make(root, kind="nyu", task="depth", depth_size="native", split_files={"test": str(tmp_path / "none.mat")})
+    dm.setup("test")
+    assert len(dm.datasets["test"]) == 3
 
 
 def test_corrupt_frame_error_names_file_from_worker(tiny_re10k):

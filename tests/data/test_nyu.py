@@ -59,6 +59,23 @@ def test_fake_mat_transposed_layout(fake_mat):
     assert len(load_mat(path, None, "test")) == 4
 
 
+def test_missing_or_unreadable_mat_files_are_named(tmp_path, fake_mat):
+    from datamodules.errors import DatasetFormatError
+
+    path, splits = fake_mat
+    garbage = tmp_path / "garbage.mat"
+    garbage.write_text("not a MATLAB file")
+    with pytest.raises(FileNotFoundError, match="missing.mat: no such file"):
+        load_mat(tmp_path / "missing.mat", splits, "test")
+    with pytest.raises(DatasetFormatError, match="garbage.mat: not an HDF5 file"):
+        load_mat(garbage, splits, "test")
+    with pytest.raises(FileNotFoundError, match="missing_splits.mat: no such file"):
+        load_mat(path, tmp_path / "missing_splits.mat", "test")
+    pytest.importorskip("scipy.io")
+    with pytest.raises(DatasetFormatError, match="garbage.mat: not a MATLAB v5 or HDF5 file"):
+        read_split_indices(garbage, "test")
+
+
 def test_matlab_v5_splits(tmp_path):
     scipy_io = pytest.importorskip("scipy.io")
     path = tmp_path / "splits.mat"
