@@ -129,7 +129,9 @@ struct Taps {
   I x0, y0;  // upper-left neighbour
   // The window (float with AVX-512 or AVX2, place_window): every tap of the vector lies in columns
   // x_w … x_w+2L−1 of rows y_w … y_w+2, so two loads per row and a permute replace each gather.
-  bool windowed = false, three_rows = false;
+  // Where the lanes' upper-left neighbours are consecutive pixels of one row (o00[l] = o00[0] + l:
+  // a shift of the target row, the usual case of a small camera motion), the taps are plain loads.
+  bool consecutive = false, windowed = false, three_rows = false;
   I column, lower;  // x0 − x_w; y0 − y_w (0 or 1)
   int32_t window;   // offset of (x_w, y_w)
 
@@ -159,7 +161,10 @@ struct Taps {
 #if defined(__AVX2__)
     if constexpr (std::is_same_v<scalar_t, float>) {
       constexpr int L = Simd<float>::L, span = 2 * L;  // window columns: 32 with AVX-512, 16 with AVX2
-      if (W < span) return;
+      I step;
+      for (int l = 0; l < L; ++l) step[l] = l;
+      consecutive = !any_lane(o00 - step - o00[0]);  // no row wrap: o00 + 1 is on the row (x0 ≤ W − 2)
+      if (consecutive || W < span) return;
       const int32_t xw = std::min({x0[0], x0[L - 1], W - span}), yw = std::min(y0[0], y0[L - 1]);
       column = x0 - xw;
       lower = y0 - yw;
@@ -210,6 +215,14 @@ struct Taps {
     _mm_prefetch(ahead + sizeof(scalar_t) * W, _MM_HINT_T0);
     _mm_prefetch(ahead + 2 * sizeof(scalar_t) * W, _MM_HINT_T0);
     if constexpr (std::is_same_v<scalar_t, float>) {
+      if (consecutive) {
+        const float *top = plane + o00[0], *bottom = plane + o10[0];
+        std::memcpy(&a00, top, sizeof a00);
+        std::memcpy(&a01, top + 1, sizeof a01);
+        std::memcpy(&a10, bottom, sizeof a10);
+        std::memcpy(&a11, bottom + 1, sizeof a11);
+        return;
+      }
       if (windowed) {
         window_neighbours(plane, a00, a01, a10, a11);
         return;

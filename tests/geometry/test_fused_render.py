@@ -38,9 +38,14 @@ def _scene(dtype, B=2, D=5, H=13, W=15):
     return rgb, sigma, disparity, K
 
 
-def _poses(twist: torch.Tensor) -> torch.Tensor:
-    """(2, 4, 4): a video step and a large sideways move, each perturbed by ``twist`` (6,)."""
-    base = [([0.03, -0.06, 0.02], [0.08, -0.04, 0.1]), ([0.1, 0.25, -0.05], [-0.6, 0.3, -0.2])]
+def _poses(twist: torch.Tensor, sideways: bool = False) -> torch.Tensor:
+    """(2, 4, 4): a video step and a large sideways move, each perturbed by ``twist`` (6,); with
+    ``sideways``, two translations along x alone, where neighbouring target pixels sample
+    consecutive source pixels (the kernel's plain loads instead of its window or gathers)."""
+    if sideways:
+        base = [([0.0, 0.0, 0.0], [0.05, 0.0, 0.0]), ([0.0, 0.0, 0.0], [-3.0, 0.0, 0.0])]  # the second: near the border, off every plane
+    else:
+        base = [([0.03, -0.06, 0.02], [0.08, -0.04, 0.1]), ([0.1, 0.25, -0.05], [-0.6, 0.3, -0.2])]
     poses = []
     for axis_angle, translation in base:
         T = torch.eye(4, dtype=twist.dtype)
@@ -53,14 +58,15 @@ def _poses(twist: torch.Tensor) -> torch.Tensor:
 @pytest.mark.parametrize("size", [(13, 15), (24, 70)])
 @pytest.mark.parametrize("dtype, atol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
 @pytest.mark.parametrize("pose_grad", [True, False])
-def test_fused_render_and_gradients_match_the_pytorch_path(dtype, atol, size, pose_grad):
+@pytest.mark.parametrize("sideways", [False, True])
+def test_fused_render_and_gradients_match_the_pytorch_path(dtype, atol, size, pose_grad, sideways):
     """With a trained pose, and with a fixed one (the kernel then computes the planes' gradients only)."""
     rgb, sigma, disparity, K = _scene(dtype, H=size[0], W=size[1])
     twist = torch.zeros(6, dtype=dtype, requires_grad=pose_grad)
     inputs = (rgb, sigma, twist) if pose_grad else (rgb, sigma)
     outputs, grads = [], []
     for use_fused in (True, False):
-        out = render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, _poses(twist), fused=use_fused)
+        out = render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, _poses(twist, sideways), fused=use_fused)
         weights = torch.linspace(-1, 1, out["rgb"].numel(), dtype=dtype).view_as(out["rgb"])
         loss = (out["rgb"] * weights).sum() + out["depth"].sum() + 0.5 * out["opacity"].sum()
         outputs.append(out)
