@@ -67,10 +67,15 @@ class NYUMatSequence(Sequence):
             return np.ascontiguousarray(mat["depths"][self.indices[index]].T, dtype=np.float32)
 
 
-def _require_hdf5(path: str | Path, expected: str):
-    """FileNotFoundError or DatasetFormatError naming ``path`` unless it is an HDF5 file."""
+def _require_file(path: str | Path, expected: str):
+    """FileNotFoundError naming ``path`` unless it is a file."""
     if not Path(path).is_file():
         raise FileNotFoundError(f"{path}: no such file (expected {expected})")
+
+
+def _require_hdf5(path: str | Path, expected: str):
+    """FileNotFoundError or DatasetFormatError naming ``path`` unless it is an HDF5 file."""
+    _require_file(path, expected)
     if not h5py.is_hdf5(path):
         raise format_error(path, None, f"not an HDF5 file (expected {expected})")
 
@@ -78,8 +83,7 @@ def _require_hdf5(path: str | Path, expected: str):
 def read_split_indices(path: str | Path, split: str) -> np.ndarray:
     """0-based frame indices of ``split`` ("train" or "test") from an NYU ``splits.mat``."""
     key = f"{split}Ndxs"
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"{path}: no such file (expected the NYU splits.mat)")
+    _require_file(path, "the NYU splits.mat")
     if h5py.is_hdf5(path):
         with h5py.File(path, "r") as mat:
             values = mat[key][()] if key in mat else None

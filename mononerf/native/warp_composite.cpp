@@ -155,8 +155,9 @@ struct Taps {
   }
 
   // Neighbouring target pixels sample neighbouring source pixels (x0 and y0 are monotone along a
-  // target row, a homography being projective), so the window is placed from the first and last
-  // lanes and then checked on all of them; where it does not hold, the taps are gathered.
+  // target row, a homography being projective). Where the lanes' taps are consecutive, nothing else
+  // is needed; otherwise the window is placed from the first and last lanes and then checked on all
+  // of them, and where it does not hold, the taps are gathered.
   inline void place_window() {
 #if defined(__AVX2__)
     if constexpr (std::is_same_v<scalar_t, float>) {
@@ -613,10 +614,11 @@ inline int64_t kept_offset(const Sizes& s, int64_t b, int64_t vector, int64_t j)
   return ((b * s.vectors + vector) * s.D + j) * 4 * Simd<scalar_t>::L;
 }
 
-// Offset of (image b, plane j, vector) in the backward's sample gradients, (B, D, vectors, 2, L):
-// the weight w and dL/dσ, a plane's contiguous, since the scatter pass reads them plane by plane.
+// Offset of (image b, vector of target pixels, plane j) in the backward's sample gradients,
+// (B, D, vectors, 2, L): the weight w and dL/dσ, a plane's contiguous, since the scatter pass reads
+// them plane by plane.
 template <typename scalar_t>
-inline int64_t gradient_offset(const Sizes& s, int64_t b, int64_t j, int64_t vector) {
+inline int64_t gradient_offset(const Sizes& s, int64_t b, int64_t vector, int64_t j) {
   return ((b * s.D + j) * s.vectors + vector) * 2 * Simd<scalar_t>::L;
 }
 
@@ -744,9 +746,7 @@ template <typename scalar_t>
 struct Grads {
   const scalar_t *rgb, *depth, *opacity;                 // incoming: (B, 3, HW), (B, HW), (B, HW)
   scalar_t *plane_rgb, *plane_sigma, *u, *v, *scale, *denom, *plane_partials;  // outgoing (u … null without geometry)
-  // scratch (B, vectors, D, 2, L): per vector of target pixels and plane, the weight w and dL/dσ of
-  // the sample; a vector's planes are contiguous, so pass 1 writes one sequential stream
-  scalar_t* samples;
+  scalar_t* samples;  // scratch: the weight w and dL/dσ of every sample (gradient_offset)
   const scalar_t* kept;  // the forward's samples (kept_offset); null with geometry, which samples again
 };
 
@@ -765,7 +765,6 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
   // 1. Per tile of target-pixel vectors (kBackwardTile): the samples near to far (read from
   // gr.kept, or sampled again with geometry), then per vector the compositing gradient far to near,
   // into gr.samples, the per-pixel gradients and per-vector partial sums of the per-plane ones.
-  const auto sample_block = [&](int64_t b, int64_t vector, int64_t j) { return gr.samples + gradient_offset<scalar_t>(s, b, j, vector); };
   at::parallel_for(0, s.B * tiles_per_image<kTile>(s), 1, [&](int64_t begin, int64_t end) {
     // per vector of the tile and plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and
     // (geometry) their grid derivatives
@@ -825,7 +824,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
           e_next = e;
           const V g_tau = -suffix, w = T[j] - T[j + 1];
           const V g_sample[4] = {w * gr_r, w * gr_g, w * gr_b, g_tau * px.delta(j)};
-          scalar_t* block = sample_block(b, p0 / L, j);
+          scalar_t* block = gr.samples + gradient_offset<scalar_t>(s, b, p0 / L, j);
           store_streaming(block, w);
           store_streaming(block + L, g_sample[3]);
           if constexpr (geometry) {
@@ -874,7 +873,7 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
       Scatter<scalar_t> scatter(acc.data(), s.W);
       for (int64_t p0 = 0; p0 < HW; p0 += L) {
         const Pixels<scalar_t> px(s, in, b, p0);
-        const scalar_t* block = sample_block(b, p0 / L, j);
+        const scalar_t* block = gr.samples + gradient_offset<scalar_t>(s, b, p0 / L, j);
         V w, g_sigma;
         std::memcpy(&w, block, sizeof w);
         std::memcpy(&g_sigma, block + L, sizeof g_sigma);
