@@ -5,9 +5,12 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DATA := data/synthetic
 # Test processes: the suite waits on subprocesses, imports and disk for much of its time, so two
-# workers on two cores finish it in about three quarters of the time of one.
+# workers on two cores finish it in about three quarters of the time of one. Idle OpenMP threads
+# sleep instead of spinning (OMP_WAIT_POLICY=PASSIVE, inherited by the training subprocesses):
+# with two workers, their subprocesses and data-loader workers on two cores, spinning threads
+# take the cores from those with work (the five slowest tests: 317 s spinning, 205 s sleeping).
 TEST_WORKERS ?= 2
-PYTEST := $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal
+PYTEST := OMP_WAIT_POLICY=PASSIVE $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal
 
 .PHONY: demo test test-slow data clean-demo
 
