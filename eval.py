@@ -14,10 +14,12 @@ from mononerf.config import ConfigError
 from mononerf.evaluation.io import PredictionError
 from mononerf.evaluation.runner import evaluate
 from mononerf.lit.checkpoint_io import CheckpointError
+from mononerf.run_config import record_config
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="eval")
 def main(cfg: DictConfig) -> None:
+    record_config(cfg)  # a new run folder per evaluation (run_name holds the start time): nothing to refuse
     try:
         evaluate(cfg)
     except (ConfigError, CheckpointError, PredictionError, *DATA_ERRORS) as err:  # one line, not Hydra's traceback

@@ -13,6 +13,7 @@ from omegaconf import DictConfig
 
 from mononerf.predict.errors import PredictError
 from mononerf.predict.pipeline import predict
+from mononerf.run_config import record_config
 
 LIST_KEYS = re.compile(r"^(intrinsics|size)=([^\[\]'\"]*,[^\[\]'\"]*)$")
 
@@ -25,7 +26,7 @@ def lists_from_commas(argv: list[str]) -> list[str]:
 @hydra.main(version_base="1.3", config_path="conf", config_name="predict")
 def main(cfg: DictConfig) -> None:
     try:
-        predict(cfg)
+        predict(cfg, on_accepted=lambda: record_config(cfg))
     except PredictError as err:
         sys.exit(f"error: {err}")
 

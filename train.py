@@ -9,12 +9,14 @@ from pathlib import Path
 
 import hydra
 import lightning.pytorch as pl
+from lightning.pytorch.utilities import rank_zero_only
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from datamodules.errors import DATA_ERRORS
 from mononerf.config import ConfigError, build_module, check_resumable, validate
 from mononerf.lit.checkpoint_io import CheckpointError
+from mononerf.run_config import record_config
 from mononerf.sweep import run_job
 
 log = logging.getLogger("mononerf.train")
@@ -43,7 +45,9 @@ def resolve_checkpoint(cfg: DictConfig) -> str | None:
 
 
 def train(cfg: DictConfig, ckpt_path: str | None) -> dict:
-    """Fit the model described by ``cfg`` (from ``ckpt_path`` when given); returns the final logged metrics."""
+    """Fit the model described by ``cfg`` (from ``ckpt_path`` when given, after the checks of ``main``
+    and ``run_job``: ``.hydra/`` then records this session); returns the final logged metrics."""
+    rank_zero_only(record_config)(cfg)  # one writer (Lightning's DDP processes run this script too)
     pl.seed_everything(cfg.seed, workers=True)
     datamodule = instantiate(cfg.data, _convert_="all")
     module = build_module(cfg)

@@ -44,6 +44,7 @@ seed: 0
 hydra:
   run:
     dir: ${out}
+  output_subdir: null    # .hydra/ is written once out= is accepted (mononerf/run_config.py)
   job:
     chdir: false
   job_logging:

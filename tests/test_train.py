@@ -84,12 +84,17 @@ def test_bad_config_stops_with_one_clear_line(synthetic_root, tmp_path):
 
 def test_resuming_with_another_model_config_stops_naming_the_settings(synthetic_root, tmp_path):
     run_train(*tiny(tmp_path, synthetic_root, "run_name=first", "eval_tasks=[]"))
-    ckpt = tmp_path / "train" / "first" / "checkpoints" / "last.ckpt"
+    first = tmp_path / "train" / "first"
+    ckpt = first / "checkpoints" / "last.ckpt"
+    record = {name: (first / ".hydra" / name).read_text() for name in ("config.yaml", "overrides.yaml")}
     stderr = _stderr_of_failing_train(
-        tmp_path, synthetic_root, "run_name=second", f"ckpt_path={ckpt}", "model.num_planes=6", "model.min_depth=0.5"
+        tmp_path, synthetic_root, "run_name=first", "ckpt_path=last", "model.num_planes=6", "model.min_depth=0.5"
     )
     assert len(stderr.strip().splitlines()) == 1
     assert "model.num_planes=4 (this config: 6)" in stderr and "model.min_depth=0.2 (this config: 0.5)" in stderr
+    # the refused session leaves the run folder's record of the run that made it
+    assert {name: (first / ".hydra" / name).read_text() for name in record} == record
+    assert "num_planes: 4" in record["config.yaml"] and "ckpt_path" not in record["overrides.yaml"]
     # speed knobs and initialisation-only settings may change on resume
     run_train(*tiny(tmp_path, synthetic_root, "run_name=third", f"ckpt_path={ckpt}", "trainer.max_steps=3",
                     "model.mpi_decoder.plane_chunk=2", "model.mpi_decoder.sigma_bias=1.0", "eval_tasks=[]"))

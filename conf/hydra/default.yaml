@@ -1,3 +1,5 @@
+# .hydra/ (the run's config) is written by the entry points once their checks pass (mononerf/run_config.py)
+output_subdir: null
 run:
   dir: ${paths.log_dir}/${task_name}/${run_name}
 sweep:

@@ -10,6 +10,7 @@ import json
 import logging
 import math
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -132,11 +133,15 @@ def check_frames(cfg: DictConfig, count: int, kind: str) -> int:
     return frame
 
 
-def predict(cfg: DictConfig) -> dict:
-    """Run the steps of the module docstring; returns the summary (also ``<out>/summary.json``)."""
+def predict(cfg: DictConfig, on_accepted: Callable[[], object] | None = None) -> dict:
+    """Run the steps of the module docstring; returns the summary (also ``<out>/summary.json``).
+    ``on_accepted`` is called once the options are checked and ``out`` is accepted (predict.py
+    records the run's config there)."""
     device = check_options(cfg)
     out = Path(cfg.out)
     clear_outputs(out, cfg.overwrite)
+    if on_accepted is not None:
+        on_accepted()
     loaded = load_checkpoint(cfg.ckpt_path, device, cfg.size)
     module, model = loaded.module, loaded.module.model
     height, width = loaded.size

@@ -79,6 +79,8 @@ def test_eval_py_stops_with_one_line_naming_the_problem(tmp_path):
             [sys.executable, "eval.py", f"paths.log_dir={tmp_path}", *overrides], cwd=CONF.parent, capture_output=True, text=True
         )
         assert proc.returncode != 0 and proc.stderr.strip().splitlines() == [line], proc.stderr[-2000:]
+    runs = list((tmp_path / "eval").iterdir())  # each run folder records its config (.hydra/)
+    assert runs and all((run / ".hydra" / "config.yaml").is_file() for run in runs)
 
 
 @pytest.fixture(scope="module")

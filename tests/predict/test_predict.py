@@ -150,6 +150,9 @@ def test_command_line(tmp_path, tiny_checkpoint, scene_video):
     assert "intrinsics: given intrinsics: fx=60.0" in done.stdout and "trajectory.txt" in done.stdout
     log = (tmp_path / "cli" / "predict.log").read_text()  # the messages, once each, without the table
     assert log.count("intrinsics: given intrinsics: fx=60.0") == 1 and "written to" in log
+    overrides = (tmp_path / "cli" / ".hydra" / "overrides.yaml").read_text()
+    assert "path_frames=4" in overrides
     failed = subprocess.run([*command, "fps=0"], cwd=ROOT, capture_output=True, text=True)
     assert failed.returncode != 0 and "Traceback" not in failed.stderr
     assert failed.stderr.strip().splitlines() == ["error: fps=0: must be a positive frame rate or null"]
+    assert (tmp_path / "cli" / ".hydra" / "overrides.yaml").read_text() == overrides  # the refused run's is not recorded
