@@ -12,27 +12,33 @@ JPEG_START, JPEG_END = b"\xff\xd8", b"\xff\xd9"
 
 def _check_jpeg_complete(head: bytes, tail: bytes, name) -> None:
     """Raise ``FrameReadError`` for a JPEG cut short (``head``: its first bytes, ``tail``: its last
-    64): OpenCV decodes those without an error, filling the missing part with grey. A complete JPEG
-    ends with the end-of-image marker (trailing zero padding allowed)."""
+    64): OpenCV decodes those without an error, filling the missing part with grey (and libjpeg
+    prints a warning of its own, so this runs before decoding). A complete JPEG ends with the
+    end-of-image marker (trailing zero padding allowed)."""
     if head[:2] == JPEG_START and not tail.rstrip(b"\0").endswith(JPEG_END):
         raise FrameReadError(f"{name}: truncated JPEG (no end-of-image marker)")
 
 
 def _check_jpeg_file(path: str | Path) -> None:
-    with open(path, "rb") as f:
-        head = f.read(2)
-        f.seek(max(f.seek(0, 2) - 64, 0))
-        _check_jpeg_complete(head, f.read(), path)
+    """``_check_jpeg_complete`` for a file; one that cannot be opened is left to the decoder's error."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(2)
+            f.seek(max(f.seek(0, 2) - 64, 0))
+            tail = f.read()
+    except OSError:
+        return
+    _check_jpeg_complete(head, tail, path)
 
 
 def _imread(path: str | Path, flags: int) -> np.ndarray:
+    _check_jpeg_file(path)
     try:
         array = cv2.imread(str(path), flags)
     except cv2.error as err:
         raise FrameReadError(f"cannot decode {path}: {err}") from None
     if array is None:
         raise FrameReadError(f"cannot read {path}: missing, unreadable or not an image")
-    _check_jpeg_file(path)
     return array
 
 
@@ -43,10 +49,10 @@ def read_rgb(path: str | Path) -> np.ndarray:
 
 def decode_rgb(data: bytes, name: str) -> np.ndarray:
     """``read_rgb`` for an encoded image held in memory (``name`` is used in errors)."""
+    _check_jpeg_complete(data[:2], data[-64:], name)
     array = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
     if array is None:
         raise FrameReadError(f"cannot decode {name}: not an image")
-    _check_jpeg_complete(data[:2], data[-64:], name)
     return cv2.cvtColor(array, cv2.COLOR_BGR2RGB)
 
 

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from datamodules.datamodule import VideoDataModule
 from datamodules.errors import DatasetFormatError, DataWarning, FrameReadError
-from datamodules.image_io import read_depth, read_rgb
+from datamodules.image_io import decode_rgb, read_depth, read_rgb
 from datamodules.re10k import Re10kLayout, load_sequence, parse_camera_file
 from datamodules.sequence import SplitReport, keep_valid_cameras
 
@@ -38,14 +38,19 @@ def write_lines(root, split: str, name: str, lines: list[str]) -> None:
 
 
 # ------------------------------------------------------------------------------------ frames
-def test_truncated_jpeg_is_an_error_naming_the_file(tmp_path):
+def test_truncated_jpeg_is_an_error_naming_the_file(tmp_path, capfd):
     path = tmp_path / "frame.jpg"
     image = np.random.default_rng(0).integers(0, 256, (64, 64, 3), np.uint8)
     cv2.imwrite(str(path), image)
     assert read_rgb(path).shape == (64, 64, 3)
-    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])  # OpenCV would decode it with grey
+    data = path.read_bytes()[: path.stat().st_size // 2]
+    path.write_bytes(data)  # OpenCV would decode it with grey
+    capfd.readouterr()
     with pytest.raises(FrameReadError, match=r"frame.jpg: truncated JPEG"):
         read_rgb(path)
+    with pytest.raises(FrameReadError, match=r"shard/frame.jpg: truncated JPEG"):
+        decode_rgb(data, "shard/frame.jpg")
+    assert capfd.readouterr().err == ""  # refused before decoding: no libjpeg warning besides the error
 
 
 def test_corrupt_image_and_8_bit_depth_are_errors_naming_the_file(tmp_path):
