@@ -18,6 +18,7 @@ from typing import Callable, Optional
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from mononerf.config import ConfigError
 from mononerf.files import write_atomic
 
 DONE = "done.json"
@@ -57,8 +58,8 @@ def _training_length(cfg: DictConfig) -> dict:
 def finished(cfg: DictConfig) -> Optional[dict]:
     """The ``done.json`` record of the run folder when its job is complete for ``cfg``, else None.
 
-    Raises ``ValueError`` when the folder's finished job read another ``data.root`` (the data root is
-    not part of a sweep job's folder name).
+    Raises ``ConfigError`` when the folder's finished job read another ``data.root`` (the data root
+    is not part of a sweep job's folder name).
     """
     run_dir = Path(cfg.paths.output_dir)
     done = run_dir / DONE
@@ -66,7 +67,7 @@ def finished(cfg: DictConfig) -> Optional[dict]:
         return None
     record = json.loads(done.read_text())
     if record.get("data_root") != str(cfg.data.root):
-        raise ValueError(
+        raise ConfigError(
             f"{run_dir} holds a finished job on data.root={record.get('data_root')}, not {cfg.data.root}: "
             f"use another sweep_name (or run_name), or delete {done} to train again"
         )

@@ -15,6 +15,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
 from mononerf import report, sweep
+from mononerf.config import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = {
@@ -92,7 +93,7 @@ def test_run_job_skips_finished_jobs_and_records_failures(tmp_path):
     assert len(calls) == 2  # results missing: run again
     sweep.run_job(fake_cfg(tmp_path, ckpt_path=None), train_fn)
     assert len(calls) == 3  # a fresh start is never skipped
-    with pytest.raises(ValueError, match="data.root"):
+    with pytest.raises(ConfigError, match="holds a finished job on data.root=/data, not /other"):
         sweep.run_job(fake_cfg(tmp_path, root="/other"), train_fn)
 
     def broken(cfg):
