@@ -9,8 +9,8 @@ from pathlib import Path
 
 import hydra
 import lightning.pytorch as pl
-from lightning.pytorch.utilities import rank_zero_only
 from hydra.utils import instantiate
+from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
 from datamodules.errors import DATA_ERRORS
