@@ -152,7 +152,10 @@ class Re10kLayout:
         """Sorted names of the camera files of ``split``."""
         folder = self.cameras_root / split
         if not folder.is_dir():
-            raise FileNotFoundError(f"RealEstate10K split folder not found: {folder}")
+            raise FileNotFoundError(
+                f"RealEstate10K split folder not found: {folder} (the layout: <root>/<split>/ with one camera .txt "
+                f"per sequence, frames under <root>/frames/; `python -m datamodules.synthetic --out <root>` writes it)"
+            )
         return sorted(path.stem for path in folder.glob("*.txt"))
 
 

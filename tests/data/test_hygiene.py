@@ -53,6 +53,11 @@ def test_truncated_jpeg_is_an_error_naming_the_file(tmp_path, capfd):
     assert capfd.readouterr().err == ""  # refused before decoding: no libjpeg warning besides the error
 
 
+def test_a_root_without_the_split_folder_names_it_and_the_layout(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"split folder not found: .*/train \(the layout: <root>/<split>/"):
+        Re10kLayout.from_root(tmp_path).sequence_names("train")
+
+
 def test_corrupt_image_and_8_bit_depth_are_errors_naming_the_file(tmp_path):
     garbage = tmp_path / "frame.png"
     garbage.write_bytes(b"not an image at all")
