@@ -17,6 +17,7 @@ from typing import Optional
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
 
+from mononerf.run_config import RECORD_DIR
 from mononerf.sweep import DONE, FAILED, results_path
 
 # (task, metric, label) of the table columns, in the order of the paper's tables
@@ -59,8 +60,8 @@ def parse_overrides(lines: list) -> dict:
 
 def read_job(path: Path) -> Job:
     """Overrides, seed, evaluation results and status of the job folder ``path``."""
-    overrides = parse_overrides(OmegaConf.to_container(OmegaConf.load(path / ".hydra" / "overrides.yaml")))
-    config_file = path / ".hydra" / "config.yaml"
+    overrides = parse_overrides(OmegaConf.to_container(OmegaConf.load(path / RECORD_DIR / "overrides.yaml")))
+    config_file = path / RECORD_DIR / "config.yaml"
     config = OmegaConf.to_container(OmegaConf.load(config_file), resolve=False) if config_file.is_file() else {}
     tasks = list(config.get("eval_tasks") or [])
     job = Job(path, overrides, config.get("seed"), tasks)
@@ -86,7 +87,7 @@ def read_job(path: Path) -> Job:
 
 
 def find_jobs(sweep_dir: Path) -> list:
-    return [read_job(p.parent.parent) for p in sorted(Path(sweep_dir).rglob(".hydra/overrides.yaml"))]
+    return [read_job(p.parent.parent) for p in sorted(Path(sweep_dir).rglob(f"{RECORD_DIR}/overrides.yaml"))]
 
 
 def swept_keys(sweep_dir: Path, jobs: list) -> list:

@@ -20,11 +20,10 @@ RECORD_DIR = ".hydra"
 def record_config(cfg: DictConfig) -> Path:
     """Write the job's composed config (``cfg``, without the ``hydra`` node), the Hydra config and
     the command-line overrides to ``<run folder>/.hydra/``, as Hydra does; returns that folder."""
-    hydra_cfg = HydraConfig.instance().cfg  # {"hydra": ...} of this job
-    if hydra_cfg is None:
-        raise RuntimeError("record_config needs a running Hydra job (an entry point under @hydra.main)")
-    folder = Path(hydra_cfg.hydra.runtime.output_dir) / RECORD_DIR
+    hydra = HydraConfig.get()  # raises outside a Hydra job
+    folder = Path(hydra.runtime.output_dir) / RECORD_DIR
     folder.mkdir(parents=True, exist_ok=True)
-    for name, node in (("config.yaml", cfg), ("hydra.yaml", hydra_cfg), ("overrides.yaml", hydra_cfg.hydra.overrides.task)):
+    records = {"config.yaml": cfg, "hydra.yaml": HydraConfig.instance().cfg, "overrides.yaml": hydra.overrides.task}
+    for name, node in records.items():  # hydra.yaml: the {"hydra": ...} node, as Hydra writes it
         (folder / name).write_text(OmegaConf.to_yaml(node), encoding="utf-8")
     return folder
