@@ -46,6 +46,7 @@ class DepthEvaluation(Evaluation):
             crop = NYU_EIGEN_CROP if dataset_kind == "nyu" else None
         self.depth_source = depth_source
         self.metrics = DepthMetrics(min_depth, max_depth, median_scaling, crop)
+        self.plane_weights = None  # Σ over images of the mean source-view weight of each plane
         self.baseline = DepthMetrics(min_depth, max_depth, True, crop)
 
     def predict(self, batch: dict) -> torch.Tensor:
@@ -53,7 +54,10 @@ class DepthEvaluation(Evaluation):
         images, K = batch["images"][:, 0], batch["K"][:, 0]
         if self.depth_source == "monocular":
             return self.model.predict_depth(images)
-        return self.model.render_source_depth(self.model.build_mpi(images), K)
+        rendered = self.model.render_source(self.model.build_mpi(images), K)
+        weights = rendered["weights"].mean(dim=(2, 3, 4)).sum(0).double().cpu()
+        self.plane_weights = weights if self.plane_weights is None else self.plane_weights + weights
+        return rendered["depth"]
 
     def update(self, batch: dict) -> None:
         frames, gts = [ids[0] for ids in batch["frame_ids"]], gt_depths(batch)
@@ -80,3 +84,11 @@ class DepthEvaluation(Evaluation):
     def finish(self) -> tuple[dict, dict]:
         baseline = self.baseline.compute()
         return self.metrics.compute(), {name: baseline[name] for name in METRIC_NAMES}
+
+    def meta(self) -> dict:
+        """With rendered depth, ``plane_weights``: the mean compositing weight of each plane (near →
+        far) over the images, how the MPI spreads the scenes over its planes (a scene left on the
+        farthest one or two planes renders blurred views)."""
+        if self.plane_weights is None:
+            return {}
+        return {"plane_weights": [round(w, 4) for w in (self.plane_weights / self.n_samples).tolist()]}

@@ -93,7 +93,7 @@ class NVSEvaluation(Evaluation):
         if self.pose_scale == "depth":
             if "source_depth" not in pair:
                 raise KeyError("pose_scale=depth needs GT depth in the batch (data.load_depth=true)")
-            rendered = self.model.render_source_depth(mpi, pair["K_src"])
+            rendered = self.model.render_source(mpi, pair["K_src"])["depth"]
             return torch.stack([median_depth_ratio(r, g) for r, g in zip(rendered, pair["source_depth"])])
         gt_norm = pair["T_s2t"][:, :3, 3].norm(dim=-1)
         pred_norm = self.model.predict_pose(pair["source"], pair["target"], pair["target_first"])[:, :3, 3].norm(dim=-1)

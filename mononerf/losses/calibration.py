@@ -17,9 +17,13 @@ OUT_OF_VIEW_ERROR = 2.0  # above any photometric error (at most 1 for images in 
 
 
 @full_precision
-def inverse_depth_consistency(depth_mono: torch.Tensor, depth_rendered: torch.Tensor) -> torch.Tensor:
-    """``mean |1/D − 1/D̂|`` over (B,1,H,W) depths."""
-    return (1.0 / depth_mono - 1.0 / depth_rendered).abs().mean()
+def inverse_depth_consistency(depth_mono: torch.Tensor, depth_rendered: torch.Tensor, normalise: bool = False) -> torch.Tensor:
+    """``mean |1/D − 1/D̂|`` over (B,1,H,W) depths; ``normalise``: each image's mean divided by its
+    mean monocular disparity ``mean 1/D``, so that scaling both depths alike leaves it unchanged."""
+    error = (1.0 / depth_mono - 1.0 / depth_rendered).abs()
+    if not normalise:
+        return error.mean()
+    return (error.mean(dim=(1, 2, 3)) / (1.0 / depth_mono).mean(dim=(1, 2, 3))).mean()
 
 
 def warp_target_to_source(

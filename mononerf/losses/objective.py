@@ -5,12 +5,14 @@ from dataclasses import dataclass
 import torch
 
 from mononerf.losses.calibration import identity_errors, inverse_depth_consistency, reprojection
+from mononerf.losses.distortion import weight_distortion
 from mononerf.losses.photometric import dssim_map, l1_map, masked_mean
 from mononerf.losses.smoothness import edge_aware_smoothness
 from mononerf.images import resize_like
 
 
 CONSIST_GRADIENTS = ("scale", "both")
+TERMS = ("l1", "ssim", "smooth", "smooth_mono", "distortion", "consist", "reproj")
 
 
 @dataclass
@@ -18,7 +20,10 @@ class LossWeights:
     """Weights of the terms (see README, "Choices not fixed by the paper"). Scales s > 0 are weighted
     by ``scale_decay^s``. ``consist_grad``: "scale" (default) lets ``L_consist`` reach the monocular
     depth only through each image's mean disparity (its scale), "both" through every pixel; the MPI
-    gets the full gradient either way."""
+    gets the full gradient either way. ``consist_normalise`` divides each image's ``L_consist`` by
+    its mean monocular disparity; ``distortion`` weights ``weight_distortion`` of the source-view
+    weights (docs/ablations.md, "Why the renders blurred"). ``consist_normalise=False,
+    distortion=0`` is the paper's objective."""
 
     l1: float = 1.0
     ssim: float = 1.0
@@ -30,6 +35,8 @@ class LossWeights:
     automask: bool = True
     scale_decay: float = 1.0
     consist_grad: str = "scale"
+    consist_normalise: bool = True
+    distortion: float = 0.3
 
     def __post_init__(self):
         if self.consist_grad not in CONSIST_GRADIENTS:
@@ -63,7 +70,7 @@ class MonoNeRFObjective:
         source = images[:, s]
         target_images = images[:, targets]  # (B, M, 3, H, W)
         tgt = target_images.flatten(0, 1)
-        terms = {k: source.new_zeros(()) for k in ("l1", "ssim", "smooth", "smooth_mono", "consist", "reproj")}
+        terms = {k: source.new_zeros(()) for k in TERMS}
         total_scale_weight = 0.0
         automask = self.calibration and self.w.automask
         identity = identity_errors(source, target_images) if automask else None
@@ -77,14 +84,16 @@ class MonoNeRFObjective:
             disp_rendered = 1.0 / rs["depth"].clamp_min(1e-3)
             terms["smooth"] += sw * edge_aware_smoothness(disp_rendered, src_s) / 2**scale
             terms["smooth_mono"] += sw * edge_aware_smoothness(out["mono_disp"][scale], src_s) / 2**scale
+            if self.w.distortion:
+                terms["distortion"] += sw * weight_distortion(rs["weights"])
             if self.calibration:
                 mono_depth = out["mono_depth"][scale]
                 if self.w.consist_grad == "scale":
                     mono_depth = scale_only_gradient(mono_depth)
-                terms["consist"] += sw * inverse_depth_consistency(mono_depth, rs["depth"])
+                terms["consist"] += sw * inverse_depth_consistency(mono_depth, rs["depth"], self.w.consist_normalise)
                 depth_full = 1.0 / resize_like(out["mono_disp"][scale], source.shape[-2:])
                 loss, _ = reprojection(source, target_images, depth_full, out["T_s2t"], K[:, s], identity)
                 terms["reproj"] += sw * loss
         terms = {k: v / total_scale_weight for k, v in terms.items()}
-        terms["total"] = sum(getattr(self.w, k) * terms[k] for k in ("l1", "ssim", "smooth", "smooth_mono", "consist", "reproj"))
+        terms["total"] = sum(getattr(self.w, k) * terms[k] for k in TERMS)
         return terms

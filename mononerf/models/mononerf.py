@@ -6,7 +6,7 @@ One data path for training, evaluation and prediction:
 
 ``forward`` takes a clip (``images`` (B,N,3,H,W), ``K`` (B,N,3,3), ``source_index``) and renders
 every non-source frame from the source MPI with the predicted poses. The helpers
-``predict_depth``, ``predict_pose``, ``build_mpi``, ``render`` and ``render_source_depth`` expose
+``predict_depth``, ``predict_pose``, ``build_mpi``, ``render`` and ``render_source`` expose
 the same computations to evaluation and prediction.
 """
 
@@ -96,9 +96,10 @@ class MonoNeRF(nn.Module):
         """Render ``mpi`` into a target camera: ``rgb`` (B,3,H,W), ``depth``, ``opacity``, ``mask``."""
         return render_target(mpi, K_src, K_tgt, T_s2t, self.min_valid_planes)
 
-    def render_source_depth(self, mpi: MPI, K: torch.Tensor) -> torch.Tensor:
-        """Rendered source depth D̂_s (B,1,H,W)."""
-        return render_source(mpi, K)["depth"]
+    def render_source(self, mpi: MPI, K: torch.Tensor) -> dict:
+        """Render ``mpi`` from its own camera: ``depth`` D̂_s (B,1,H,W), ``rgb``, ``opacity`` and the
+        compositing ``weights`` (B,D,1,H,W) of the planes, near → far."""
+        return render_source(mpi, K)
 
     # -- training path -----------------------------------------------------------------------
     def forward(self, batch: dict) -> dict:

@@ -40,7 +40,7 @@ def depth_maps(
             out.append(model.predict_depth(image).cpu())
         else:
             mpi = model.build_mpi(image)
-            out.append(model.render_source_depth(mpi, K.to(device).expand(len(image), 3, 3)).cpu())
+            out.append(model.render_source(mpi, K.to(device).expand(len(image), 3, 3))["depth"].cpu())
     return torch.cat(out)
 
 

@@ -64,5 +64,6 @@ class StubModel(nn.Module):
         self.rendered_poses.append(T_s2t)
         return {"rgb": mpi, "depth": torch.full_like(mpi[:, :1], self.depth)}
 
-    def render_source_depth(self, mpi, K):
-        return torch.full_like(mpi[:, :1], self.depth)
+    def render_source(self, mpi, K):
+        depth = torch.full_like(mpi[:, :1], self.depth)
+        return {"depth": depth, "weights": torch.ones_like(depth)[:, None]}  # one plane

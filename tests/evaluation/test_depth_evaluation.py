@@ -27,6 +27,15 @@ def test_constant_model_scores_like_the_constant_baseline(source):
     assert metrics["ratio_median"].item() != pytest.approx(1.0)  # constant 2 is median-scaled to each GT
 
 
+def test_rendered_depth_records_how_the_planes_share_the_weight():
+    rendered = DepthEvaluation(StubModel(), depth_source="rendered")
+    run(rendered)
+    assert rendered.meta() == {"plane_weights": [1.0]}  # the stub's single opaque plane
+    monocular = DepthEvaluation(StubModel(), depth_source="monocular")
+    run(monocular)
+    assert monocular.meta() == {}
+
+
 def test_exported_gt_times_two_scores_perfectly(tmp_path):
     for batch in batches():
         for seq, ids, depth in zip(batch["sequence"], batch["frame_ids"], batch["depth"]):

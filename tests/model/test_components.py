@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from mononerf.geometry.planes import plane_disparities
 from mononerf.geometry.poses import invert_rigid, pose_from_axis_angle, relative_pose
 from mononerf.losses.calibration import inverse_depth_consistency, min_reprojection
+from mononerf.losses.distortion import weight_distortion
 from mononerf.losses.smoothness import edge_aware_smoothness
 from mononerf.models.depth_encoder import disparity_to_depth
 from mononerf.models.layers import positional_encoding
@@ -71,6 +72,33 @@ def test_tv13_disparity_to_depth():
 def test_tv14_inverse_depth_consistency():
     value = inverse_depth_consistency(torch.tensor([1.0, 2.0, 4.0]), torch.tensor([1.1, 1.9, 4.4]))
     assert torch.allclose(value, torch.tensor(0.046651), atol=1e-6)
+
+
+def test_normalised_inverse_depth_consistency_ignores_the_common_scale():
+    mono, rendered = torch.rand(2, 1, 4, 5) + 0.5, torch.rand(2, 1, 4, 5) + 0.5
+    value = inverse_depth_consistency(mono, rendered, normalise=True)
+    per_image = (1 / mono - 1 / rendered).abs().mean((1, 2, 3)) / (1 / mono).mean((1, 2, 3))
+    assert torch.allclose(value, per_image.mean())
+    assert torch.allclose(inverse_depth_consistency(3 * mono, 3 * rendered, normalise=True), value)
+    # the plain L1 shrinks with the scene's disparities: it rewards moving everything far away
+    assert torch.allclose(inverse_depth_consistency(3 * mono, 3 * rendered), inverse_depth_consistency(mono, rendered) / 3)
+
+
+def test_weight_distortion_is_the_pairwise_sum_and_smallest_on_one_plane():
+    torch.manual_seed(0)
+    D = 6
+    w = torch.rand(2, D, 1, 3, 4, dtype=torch.float64)
+    w = w / w.sum(1, keepdim=True)
+    t = (torch.arange(D, dtype=torch.float64) + 0.5) / D
+    pairs = (w[:, :, None] * w[:, None] * (t[:, None] - t[None]).abs().view(1, D, D, 1, 1, 1)).sum((1, 2))
+    expected = (pairs + w.square().sum(1) / (3 * D)).mean()
+    assert torch.allclose(weight_distortion(w), expected)
+    one = torch.zeros(1, D, 1, 1, 1, dtype=torch.float64)
+    one[0, 2] = 1.0
+    neighbours, apart = torch.zeros_like(one), torch.zeros_like(one)
+    neighbours[0, 2:4], apart[0, [0, 5]] = 0.5, 0.5
+    assert torch.allclose(weight_distortion(one), torch.tensor(1 / (3 * D), dtype=torch.float64))
+    assert weight_distortion(one) < weight_distortion(neighbours) < weight_distortion(apart)
 
 
 def test_tv8_monodepth2_photometric_error():

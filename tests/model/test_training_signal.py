@@ -70,8 +70,24 @@ def test_calibration_off_removes_exactly_consist_and_reproj(clip_batch):
     t_off = off.objective(clip_batch, off.model(clip_batch))
     assert t_on["consist"] > 0 and t_on["reproj"] > 0
     assert t_off["consist"] == 0 and t_off["reproj"] == 0
-    for key in ("l1", "ssim", "smooth", "smooth_mono"):
+    for key in ("l1", "ssim", "smooth", "smooth_mono", "distortion"):
         assert torch.allclose(t_on[key], t_off[key]), key
+
+
+def test_distortion_weight_adds_exactly_its_term(clip_batch):
+    module = small_module()
+    out = module.model(clip_batch)
+    module.objective.w.distortion = 0.0
+    torch.manual_seed(1)  # the auto-masking's tie-breaking noise
+    plain = module.objective(clip_batch, out)
+    assert plain["distortion"] == 0  # not computed at weight 0
+    module.objective.w.distortion = 0.5
+    torch.manual_seed(1)
+    weighted = module.objective(clip_batch, out)
+    assert weighted["distortion"] > 0
+    assert torch.allclose(weighted["total"] - plain["total"], 0.5 * weighted["distortion"])
+    weighted["distortion"].backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in module.model.mpi_decoder.parameters())
 
 
 def test_unknown_consistency_gradient_is_refused():
