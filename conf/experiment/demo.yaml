@@ -2,7 +2,7 @@
 # The CPU demo of `make demo`: the embedded synthetic rooms at 64x64 (squashed from the generated
 # 128x128 frames), 8 planes, 2 decoder scales, 1500 steps in 10 short epochs with the paper's
 # schedule shape (lr halved after epochs 4, 6 and 8), then depth, pose and NVS evaluation on the
-# held-out test scenes. About 14 minutes on 2 CPU cores (README, Results).
+# held-out test scenes. The time it takes on 2 CPU cores: README, Results.
 run_name: demo
 ckpt_path: last          # re-running `make demo` finishes an interrupted run instead of restarting
 data:
