@@ -34,12 +34,16 @@ class _NativeELU(torch.autograd.Function):
         return torch.ops.aten.elu_backward(grad, 1.0, 1.0, 1.0, True, y)
 
 
+NATIVE_ELU_DTYPES = (torch.float32, torch.bfloat16)
+
+
 def elu_(x: torch.Tensor) -> torch.Tensor:
-    """``F.elu(x, inplace=True)``. Contiguous or channels-last float32 CPU tensors go through
-    mononerf/native/elu.cpp (with ATen's expm1 the ELUs were about 40 % of the decoder's forward pass
-    on an AVX-512 AMD Zen 4 CPU); every other tensor, or without the native build, through ATen."""
+    """``F.elu(x, inplace=True)``. Contiguous or channels-last float32 or bfloat16 (bf16 autocast)
+    CPU tensors go through mononerf/native/elu.cpp (with ATen's expm1 the ELUs were about 40 % of the
+    decoder's forward pass on an AVX-512 AMD Zen 4 CPU, two thirds of it in bf16 on a Zen 5); every
+    other tensor, or without the native build, through ATen."""
     dense = x.is_contiguous() or x.is_contiguous(memory_format=torch.channels_last)
-    if x.device.type == "cpu" and x.dtype == torch.float32 and dense and native.load():
+    if x.device.type == "cpu" and x.dtype in NATIVE_ELU_DTYPES and dense and native.load():
         return _NativeELU.apply(x) if x.requires_grad and torch.is_grad_enabled() else torch.ops.mononerf_nn.elu_(x)
     return F.elu(x, inplace=True)
 
