@@ -81,6 +81,20 @@ def validate_data(data: DictConfig):
     _require(root.is_dir(), f"data.root does not exist or is not a folder: {root}")
 
 
+def validate_precision(cfg: DictConfig):
+    """fp16 autocast (``16-mixed``) scales the loss, and a fused optimizer unscales the gradients
+    inside its step, after Lightning would clip them: refuse that combination up front (bf16 scales
+    nothing: ``MonoNeRFModule.configure_gradient_clipping``)."""
+    fp16 = str(cfg.trainer.get("precision", "32")) in ("16-mixed", "16")
+    fused = bool((cfg.get("optim") or {}).get("optimizer", {}).get("fused", False))
+    clipped = float(cfg.trainer.get("gradient_clip_val") or 0.0) > 0.0
+    _require(
+        not (fp16 and fused and clipped),
+        "trainer.precision=16-mixed with gradient clipping (trainer.gradient_clip_val) needs an optimizer "
+        "that leaves unscaling to the gradient scaler: set optim.optimizer.fused=false, or use bf16-mixed",
+    )
+
+
 def validate(cfg: DictConfig):
     """Validate the parts of a train/eval config that would otherwise fail late or silently (and warn
     when bf16 would be emulated on this CPU)."""
@@ -98,6 +112,7 @@ def validate(cfg: DictConfig):
             "set eval_tasks=[] and evaluate with eval.py data=<re10k|scannet|nyu> data.root=<folder>"
         )
     if cfg.get("trainer") is not None:
+        validate_precision(cfg)
         accelerator = str(cfg.trainer.get("accelerator", "auto"))
         on_cpu = accelerator == "cpu" or (accelerator == "auto" and not torch.cuda.is_available())
         warn_if_bf16_is_emulated(cfg.trainer.get("precision", "32"), on_cpu)

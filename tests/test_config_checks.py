@@ -58,6 +58,15 @@ def test_defaults_pass(tmp_path):
     validate(train_config(tmp_path))
 
 
+def test_fp16_with_the_fused_optimizer_and_clipping_is_refused(tmp_path):
+    """fp16's gradient scaler and a fused optimizer's own unscaling cannot be combined with clipping."""
+    with pytest.raises(ConfigError, match=r"trainer.precision=16-mixed with gradient clipping.*optim.optimizer.fused=false"):
+        validate(train_config(tmp_path, "trainer.precision=16-mixed"))
+    validate(train_config(tmp_path, "trainer.precision=16-mixed", "optim.optimizer.fused=false"))
+    validate(train_config(tmp_path, "trainer.precision=16-mixed", "trainer.gradient_clip_val=0"))
+    validate(train_config(tmp_path, "trainer.precision=bf16-mixed"))  # no scaler: clipped as in float32
+
+
 @pytest.mark.parametrize("native, warns", [(False, True), (True, False)])
 def test_bf16_on_a_cpu_without_bf16_instructions_warns(tmp_path, monkeypatch, caplog, native, warns):
     monkeypatch.setattr("mononerf.precision.cpu_runs_bf16_natively", lambda: native)

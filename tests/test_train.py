@@ -37,6 +37,14 @@ def test_every_experiment_config_trains_two_steps(experiment, synthetic_root, tm
     assert (tmp_path / "train" / "smoke" / "checkpoints" / "last.ckpt").is_file()
 
 
+def test_bf16_mixed_trains_with_the_fused_optimizer_and_clipping(synthetic_root, tmp_path):
+    """The precision of trainer=gpu and trainer=ddp, here on the CPU, with the default fused Adam and
+    gradient clipping (Lightning alone refuses that combination: tests/model/test_gradient_clipping.py)."""
+    run_train(*tiny(tmp_path, synthetic_root, "trainer.precision=bf16-mixed", "run_name=bf16", "eval_tasks=[]"))
+    checkpoint = torch.load(tmp_path / "train" / "bf16" / "checkpoints" / "last.ckpt", weights_only=False)
+    assert checkpoint["global_step"] == 2
+
+
 def _csv_rows(run: Path) -> list[dict]:
     with open(run / "csv" / "version_0" / "metrics.csv") as f:
         return list(csv.DictReader(f))

@@ -5,6 +5,7 @@ import math
 import lightning.pytorch as pl
 import torch
 from hydra.utils import instantiate
+from lightning.pytorch.plugins.precision import MixedPrecision, Precision
 from omegaconf import DictConfig, OmegaConf
 from torchmetrics import MeanMetric
 from torchmetrics.image import PeakSignalNoiseRatio
@@ -150,3 +151,15 @@ class MonoNeRFModule(pl.LightningModule):
             return optimizer
         scheduler = instantiate(self.hparams.scheduler)(optimizer)
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
+
+    def configure_gradient_clipping(self, optimizer, gradient_clip_val=None, gradient_clip_algorithm=None):
+        """Lightning's clipping (``trainer.gradient_clip_val``), also under ``bf16-mixed`` with a fused
+        optimizer (``optim.optimizer.fused``). Lightning's mixed-precision plugin refuses to clip for an
+        optimizer that unscales gradients itself, which matters for fp16's gradient scaler; bf16 has
+        none, so its gradients are clipped as in float32. (``16-mixed`` with a fused optimizer and
+        clipping is refused by ``mononerf.config.validate``.)"""
+        plugin = self.trainer.precision_plugin
+        if gradient_clip_val and isinstance(plugin, MixedPrecision) and plugin.scaler is None:
+            Precision.clip_gradients(plugin, optimizer, gradient_clip_val, gradient_clip_algorithm or "norm")
+            return
+        self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
