@@ -114,6 +114,11 @@ def validate(cfg: DictConfig):
     if cfg.get("trainer") is not None:
         validate_precision(cfg)
         accelerator = str(cfg.trainer.get("accelerator", "auto"))
+        _require(
+            accelerator not in ("gpu", "cuda") or torch.cuda.is_available(),
+            f"trainer.accelerator={accelerator} (trainer=gpu or ddp, and the paper experiments), but torch sees no "
+            "CUDA GPU here: add trainer=cpu to train on the CPU",
+        )
         on_cpu = accelerator == "cpu" or (accelerator == "auto" and not torch.cuda.is_available())
         warn_if_bf16_is_emulated(cfg.trainer.get("precision", "32"), on_cpu)
 

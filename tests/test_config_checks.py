@@ -58,6 +58,16 @@ def test_defaults_pass(tmp_path):
     validate(train_config(tmp_path))
 
 
+@pytest.mark.parametrize("trainer", ["gpu", "ddp"])
+def test_a_gpu_trainer_without_a_gpu_is_refused(tmp_path, monkeypatch, trainer):
+    monkeypatch.setattr("torch.cuda.is_available", lambda: False)
+    with pytest.raises(ConfigError, match=r"trainer.accelerator=gpu .* torch sees no CUDA GPU here: add trainer=cpu"):
+        validate(train_config(tmp_path, f"trainer={trainer}"))
+    with pytest.raises(ConfigError, match="torch sees no CUDA GPU"):
+        validate(train_config(tmp_path, "experiment=paper_re10k"))
+    validate(train_config(tmp_path, "experiment=paper_re10k", "trainer=cpu"))
+
+
 def test_fp16_with_the_fused_optimizer_and_clipping_is_refused(tmp_path):
     """fp16's gradient scaler and a fused optimizer's own unscaling cannot be combined with clipping."""
     with pytest.raises(ConfigError, match=r"trainer.precision=16-mixed with gradient clipping.*optim.optimizer.fused=false"):
