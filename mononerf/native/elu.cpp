@@ -5,10 +5,11 @@
 // (1.2 ns with its AVX2 code): about 40 % of the decoder's forward pass there; on bfloat16 (bf16
 // autocast) about 5 ns per element on 2 threads of an AMD Zen 5, two thirds of the bf16 decoder's
 // forward. This loop computes it with simd.h in one pass (0.4–0.6 ns per float32 element, 0.2 ns
-// per bfloat16 one), within 2 ulp of std::expm1; bfloat16 elements are widened to float32 (exact)
-// and the result rounded to the nearest bfloat16, ties to even, as ATen rounds its float32 result. NaN stays NaN, −0 stays −0,
-// and x < −87 gives −1 (the float nearest to expm1(x)). The gradient stays ATen's elu_backward
-// (layers.py), which runs at the memory's pace.
+// per bfloat16 one), within 2 ulp of std::expm1. bfloat16 elements are widened to float32 (exact)
+// and the result is rounded to the nearest bfloat16, ties to even, as ATen rounds its float32
+// result (by hand: ATen's vectorised converters belong to its per-instruction-set kernels, not to
+// its extension API). NaN stays NaN, −0 stays −0, and x < −87 gives −1 (the float nearest to
+// expm1(x)). The gradient stays ATen's elu_backward (layers.py), which runs at the memory's pace.
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 #include <torch/library.h>
