@@ -6,7 +6,8 @@
   whole clip (its 2nd–98th disparity percentiles) so colours compare across frames;
 - trajectory plot: camera centres from the top (x–z) and the side (z–height), coloured by time,
   with each camera's viewing direction;
-- video: H.264 mp4 through imageio's ffmpeg plugin; contact sheet: a grid of some of its frames.
+- video: H.264 mp4 through imageio's ffmpeg plugin; contact sheet: a grid of some of its frames;
+  depth sheet: a grid of some input frames, each above its depth preview.
 """
 
 from pathlib import Path
@@ -90,9 +91,14 @@ def write_video(path: Path, images: torch.Tensor, fps: float) -> None:
     iio.imwrite(path, to_uint8(images), plugin="FFMPEG", fps=fps, codec="libx264")
 
 
+def evenly_spaced(total: int, count: int) -> torch.Tensor:
+    """Indices of ``min(count, total)`` evenly spaced items of ``total``, the first and the last included."""
+    return torch.linspace(0, total - 1, min(count, total)).round().long()
+
+
 def write_contact_sheet(path: Path, images: torch.Tensor, count: int = 8, columns: int = 4) -> None:
     """Up to ``count`` evenly spaced frames of (M, 3, H, W) in a grid with 2-pixel white gaps."""
-    picks = images[torch.linspace(0, len(images) - 1, min(count, len(images))).round().long()]
+    picks = images[evenly_spaced(len(images), count)]
     rows = -(-len(picks) // columns)
     height, width = picks.shape[-2:]
     sheet = torch.ones(3, rows * (height + 2) - 2, min(columns, len(picks)) * (width + 2) - 2)
@@ -100,3 +106,14 @@ def write_contact_sheet(path: Path, images: torch.Tensor, count: int = 8, column
         top, left = (k // columns) * (height + 2), (k % columns) * (width + 2)
         sheet[:, top : top + height, left : left + width] = image
     iio.imwrite(path, to_uint8(sheet))
+
+
+def write_depth_sheet(path: Path, images: torch.Tensor, depths: torch.Tensor, count: int = 16, columns: int = 8) -> None:
+    """Up to ``count`` evenly spaced frames of (N, 3, H, W) in [0, 1], each above its depth preview
+    (the colours of ``depth_preview/``: one disparity range for all N depth maps (N, 1, H, W)), as a
+    contact sheet."""
+    low, high = disparity_range(depths)
+    picks = evenly_spaced(len(images), count)
+    previews = torch.stack([torch.from_numpy(colourise(depths[i], low, high)) for i in picks.tolist()])
+    tiles = torch.cat([images[picks].cpu().float(), previews.movedim(-1, -3).float() / 255], dim=-2)
+    write_contact_sheet(path, tiles, count, columns)

@@ -1,7 +1,7 @@
 """``predict.py``: one checkpoint on one video → depth maps, camera trajectory, novel views.
 
 Steps: load the checkpoint and its working resolution; read and subsample the input; choose the
-intrinsics; optionally fine-tune on the clip's 3-frame clips; write depth maps, the TUM trajectory
+intrinsics; optionally fine-tune on the clip's 3-frame clips; write depth maps and a sheet of them, the TUM trajectory
 and its plot, a novel-view video of one frame and, with ``viewer=true``, its multiplane image.
 Everything written is listed in ``summary.json`` and printed at the end.
 """
@@ -34,7 +34,9 @@ from mononerf.predict.viewer import export_viewer
 
 MIN_POSE_FRAMES = 3
 DEPTH_SOURCES = ("rendered", "monocular")
-OUTPUTS = ("depth", "depth_preview", "trajectory.txt", "trajectory.png", "novel_views", "viewer", "summary.json")
+OUTPUTS = (
+    "depth", "depth_preview", "depth_sheet.png", "trajectory.txt", "trajectory.png", "novel_views", "viewer", "summary.json"
+)
 
 console = Console(soft_wrap=True)
 report = logging.getLogger("mononerf.predict.report")  # to predict.log only (conf/predict.yaml)
@@ -182,6 +184,8 @@ def predict(cfg: DictConfig, on_accepted: Callable[[], object] | None = None) ->
     files["depth"], files["depth_preview"] = [
         [str(p) for p in paths] for paths in outputs.write_depths(out, frames.names, depths)
     ]
+    outputs.write_depth_sheet(out / "depth_sheet.png", images, depths)
+    files["depth_sheet"] = str(out / "depth_sheet.png")
     c2w = write_trajectory(cfg, model, frames, out, summary) if frames.kind != "image" else None
     mpi, amplitude = write_novel_views(cfg, model, images[frame], K, depths[frame], c2w, frame, out, summary)
     if cfg.viewer:

@@ -40,6 +40,11 @@ def test_video_writes_every_output(tmp_path, tiny_checkpoint, scene_video):
     assert video.shape == (6, 64, 64, 3)
     sheet = iio.imread(out / "novel_views" / "swing_sheet.png")
     assert sheet.shape == (2 * 64 + 2, 4 * 64 + 6, 3)
+    depth_sheet = iio.imread(out / "depth_sheet.png")  # all 6 frames in one row, each above its preview
+    assert depth_sheet.shape == (2 * 64, 6 * 64 + 5 * 2, 3)
+    for k, name in enumerate(names):
+        assert (depth_sheet[64:, k * 66 : k * 66 + 64] == iio.imread(out / "depth_preview" / f"{name}.png")).all()
+        assert depth_sheet[:64, k * 66 : k * 66 + 64].std() > 0  # the frame
     layers = sorted((out / "viewer" / "layers").glob("*.png"))
     assert len(layers) == 4 and iio.imread(layers[0]).shape == (64, 64, 4)
     meta = json.loads((out / "viewer" / "mpi.json").read_text())
@@ -156,3 +161,19 @@ def test_command_line(tmp_path, tiny_checkpoint, scene_video):
     assert failed.returncode != 0 and "Traceback" not in failed.stderr
     assert failed.stderr.strip().splitlines() == ["error: fps=0: must be a positive frame rate or null"]
     assert (tmp_path / "cli" / ".hydra" / "overrides.yaml").read_text() == overrides  # the refused run's is not recorded
+
+
+def test_depth_sheet_shows_evenly_spaced_frames_above_their_depth(tmp_path):
+    from mononerf.predict.outputs import write_depth_sheet
+
+    count, h, w = 30, 8, 10
+    images = torch.arange(count, dtype=torch.float32).div(255).view(count, 1, 1, 1).expand(count, 3, h, w)
+    depths = torch.linspace(0.5, 5.0, count).view(count, 1, 1, 1).expand(count, 1, h, w)
+    write_depth_sheet(tmp_path / "sheet.png", images, depths)
+    sheet = iio.imread(tmp_path / "sheet.png")
+    assert sheet.shape == (2 * (2 * h) + 2, 8 * w + 7 * 2, 3)  # 16 of 30 frames, 8 columns
+    tiles = [sheet[r * (2 * h + 2) : r * (2 * h + 2) + 2 * h, c * (w + 2) : c * (w + 2) + w] for r in range(2) for c in range(8)]
+    frames = [int(tile[:h, :, 0].mean()) for tile in tiles]
+    assert frames == torch.linspace(0, count - 1, 16).round().long().tolist()  # the first and the last included
+    near, far = tiles[0][h:], tiles[-1][h:]  # turbo: near (high disparity) red, far blue
+    assert near[..., 0].mean() > near[..., 2].mean() and far[..., 2].mean() > far[..., 0].mean()
