@@ -10,5 +10,5 @@ consist: 1.0       # calibration (i): |1/D_s - 1/D̂_s|
 consist_grad: scale # scale: L_consist reaches D_s only through its mean disparity (shape from reproj); both: every pixel
 consist_normalise: true  # each image's L_consist divided by its mean monocular disparity (scale-invariant); false = the paper
 reproj: 1.0        # calibration (ii): photometric reprojection of I_t into the source through D_s, T_s2t
-automask: true     # monodepth2 auto-masking of pixels better explained by no motion
+automask: false    # monodepth2 auto-masking of pixels better explained by no motion (README: off, measured)
 scale_decay: 1.0   # weight of decoder scale s is scale_decay^s

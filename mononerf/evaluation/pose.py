@@ -3,7 +3,8 @@
 The model's trajectory chains its relative poses of consecutive frames, ``predict_pose(I_i, I_i+1)``,
 from the first frame (identity). Each clip is aligned to its GT by Umeyama Sim(3) on the positions
 and scored by ATE (rmse / mean / max), then averaged over clips; relative errors are extras.
-Baseline: zero motion (every pose the identity). Optional PNG plots show GT and aligned estimate
+Baselines: zero motion (every pose the identity; its ``rpe_rot_deg`` is the GT's rotation per
+step) and constant velocity (``constant_velocity_trajectory``). Optional PNG plots show GT and aligned estimate
 from the top (x–z) and the side (z–height).
 """
 
@@ -113,7 +114,7 @@ class PoseEvaluation(Evaluation):
             io.write_tum(self.export / f"{seq}.txt", stamps[order], torch.cat([c for _, c in clips])[order])
         baseline, straight = self.baseline.compute(), self.constant_velocity.compute()
         return self.metrics.compute(), {
-            **{name: baseline[name] for name in ATE_NAMES},
+            **{name: baseline[name] for name in (*ATE_NAMES, "rpe_rot_deg")},  # no rotation: the GT's own per step
             **{f"constant_velocity_{name}": straight[name] for name in (*ATE_NAMES, "rpe_trans_dir_deg")},
         }
 

@@ -129,6 +129,7 @@ HEADLINES = {
         ("ate_rmse", "ate_rmse", "zero motion"),
         ("ate_rmse", "constant_velocity_ate_rmse", "constant velocity"),
         ("rpe_trans_dir_deg", "constant_velocity_rpe_trans_dir_deg", "constant velocity"),  # step direction, no alignment
+        ("rpe_rot_deg", "rpe_rot_deg", "zero motion"),  # rotation error per step, against not rotating at all
     ],
     "nvs": [("psnr", "psnr", "copy source"), ("ssim", "ssim", "copy source"), ("lpips", "lpips", "copy source")],
 }

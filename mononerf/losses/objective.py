@@ -32,7 +32,7 @@ class LossWeights:
     smooth_mono: float = 0.001
     consist: float = 1.0
     reproj: float = 1.0
-    automask: bool = True
+    automask: bool = False
     scale_decay: float = 1.0
     consist_grad: str = "scale"
     consist_normalise: bool = True

@@ -41,7 +41,7 @@ def test_predicted_trajectory_chains_consecutive_poses():
 
 def test_identity_model_scores_like_the_zero_motion_baseline(tmp_path):
     metrics, baseline = run(PoseEvaluation(StubModel(), plots_dir=str(tmp_path), max_plots=2))
-    for name in ATE_NAMES:
+    for name in (*ATE_NAMES, "rpe_rot_deg"):
         assert metrics[name].item() == pytest.approx(baseline[name].item(), rel=1e-9)
         assert baseline[name].item() > 0.01
     assert metrics["n_clips"].item() == 3

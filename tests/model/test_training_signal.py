@@ -47,6 +47,20 @@ def test_pose_is_learnt_from_reprojection_and_from_rendering_only_without_calibr
     assert pose_gradient(off, clip_batch, ["l1", "ssim"]) > 0.0
 
 
+def test_translation_spread_flags_one_motion_for_every_pair(clip_batch):
+    module = small_module()
+    with torch.no_grad():
+        out = module.model(clip_batch)
+    assert module._collapse_statistics(out)["stats/translation_spread"] > 0  # an untrained net still varies
+    T = torch.eye(4).repeat(2, 2, 1, 1)  # (B, M): per target slot the clips move by 1 and 3 along z
+    T[:, 0, 2, 3], T[:, 1, 2, 3] = torch.tensor([1.0, 3.0]), torch.tensor([-1.0, -3.0])
+    out["T_s2t"] = T
+    assert module._collapse_statistics(out)["stats/translation_spread"].item() == pytest.approx(0.5)  # 1 from the mean 2
+    out["T_s2t"] = torch.eye(4).repeat(2, 2, 1, 1)
+    out["T_s2t"][:, :, :3, 3] = torch.tensor([0.1, -0.2, 0.3])  # the same motion for every pair
+    assert module._collapse_statistics(out)["stats/translation_spread"].item() == pytest.approx(0.0, abs=1e-6)
+
+
 def test_consistency_calibrates_only_the_scale_of_the_monocular_depth():
     disp = (torch.rand(2, 1, 5, 6) + 0.2).requires_grad_()
     depth = 1.0 / disp
