@@ -1,8 +1,9 @@
 """``predict.py``: one checkpoint on one video → depth maps, camera trajectory, novel views.
 
 Steps: load the checkpoint and its working resolution; read and subsample the input; choose the
-intrinsics; optionally fine-tune on the clip's 3-frame clips; write depth maps and a sheet of them, the TUM trajectory
-and its plot, a novel-view video of one frame and, with ``viewer=true``, its multiplane image.
+intrinsics; optionally fine-tune on the clip's 3-frame clips; write depth maps and a sheet of
+them, the TUM trajectory and its plot, a novel-view video of one frame and, with
+``viewer=true``, its multiplane image.
 Everything written is listed in ``summary.json`` and printed at the end.
 """
 
