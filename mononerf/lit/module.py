@@ -78,21 +78,24 @@ class MonoNeRFModule(pl.LightningModule):
     def _collapse_statistics(self, out: dict) -> dict:
         """Statistics that reveal the known collapses (depth at a range limit, zero motion, one motion
         for every pair: ``translation_spread``, the translations' mean distance from their batch mean
-        per target slot over that mean's norm, is then near 0)."""
+        per target slot over that mean's norm, is then near 0; logged for batches of 2 clips or more)."""
         depth = out["mono_depth"][0].detach()
         rendered = out["source"][0]["depth"].detach()
         T = out["T_s2t"].detach()
         t = T[..., :3, 3]  # (B, M, 3)
-        mean_t = t.mean(dim=0, keepdim=True)
         net = self.model
-        return {
+        stats = {
             "stats/mono_disp_mean": (1.0 / depth).mean(),
             "stats/rendered_disp_mean": (1.0 / rendered.clamp_min(1e-3)).mean(),
             "stats/mono_at_limits": ((depth < net.min_depth * 1.05) | (depth > net.max_depth * 0.95)).float().mean(),
-            "stats/translation_norm": T[..., :3, 3].norm(dim=-1).mean(),
+            "stats/translation_norm": t.norm(dim=-1).mean(),
             "stats/rotation_deg": rotation_angle_deg(T).mean(),
-            "stats/translation_spread": ((t - mean_t).norm(dim=-1).mean(dim=0) / mean_t.norm(dim=-1).clamp_min(1e-12)).mean(),
         }
+        if t.shape[0] > 1:  # one clip is its own mean
+            mean_t = t.mean(dim=0, keepdim=True)
+            spread = (t - mean_t).norm(dim=-1).mean(dim=0) / mean_t.norm(dim=-1).clamp_min(1e-12)
+            stats["stats/translation_spread"] = spread.mean()
+        return stats
 
     def _finite_on_all_ranks(self, value: torch.Tensor) -> bool:
         """Whether ``value`` is finite on every process, so that all of them skip the same steps."""

@@ -59,6 +59,8 @@ def test_translation_spread_flags_one_motion_for_every_pair(clip_batch):
     out["T_s2t"] = torch.eye(4).repeat(2, 2, 1, 1)
     out["T_s2t"][:, :, :3, 3] = torch.tensor([0.1, -0.2, 0.3])  # the same motion for every pair
     assert module._collapse_statistics(out)["stats/translation_spread"].item() == pytest.approx(0.0, abs=1e-6)
+    out["T_s2t"] = out["T_s2t"][:1]  # one clip: no spread to measure, so none is logged
+    assert "stats/translation_spread" not in module._collapse_statistics(out)
 
 
 def test_consistency_calibrates_only_the_scale_of_the_monocular_depth():
