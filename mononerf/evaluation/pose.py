@@ -4,8 +4,8 @@ The model's trajectory chains its relative poses of consecutive frames, ``predic
 from the first frame (identity). Each clip is aligned to its GT by Umeyama Sim(3) on the positions
 and scored by ATE (rmse / mean / max), then averaged over clips; relative errors are extras.
 Baselines: zero motion (every pose the identity; its ``rpe_rot_deg`` is the GT's rotation per
-step) and constant velocity (``constant_velocity_trajectory``). Optional PNG plots show GT and aligned estimate
-from the top (x–z) and the side (z–height).
+step) and constant velocity (``constant_velocity_trajectory``). Optional PNG plots show GT and
+aligned estimate from the top (x–z) and the side (z–height).
 """
 
 from collections import defaultdict

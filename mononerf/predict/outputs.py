@@ -47,11 +47,14 @@ def colourise(depth: torch.Tensor, low: float, high: float) -> np.ndarray:
     return (matplotlib.colormaps["turbo"](scaled)[..., :3] * 255).round().astype(np.uint8)
 
 
-def write_depths(folder: Path, names: list[str], depths: torch.Tensor) -> tuple[list[Path], list[Path]]:
-    """``<folder>/depth/<name>.png`` and ``<folder>/depth_preview/<name>.png`` for every frame."""
+def write_depths(
+    folder: Path, names: list[str], depths: torch.Tensor, limits: tuple[float, float]
+) -> tuple[list[Path], list[Path]]:
+    """``<folder>/depth/<name>.png`` and ``<folder>/depth_preview/<name>.png`` for every frame, the
+    previews coloured over the disparity ``limits`` (``disparity_range`` of the clip)."""
     (folder / "depth").mkdir(parents=True, exist_ok=True)
     (folder / "depth_preview").mkdir(parents=True, exist_ok=True)
-    low, high = disparity_range(depths)
+    low, high = limits
     raw, previews = [], []
     for name, depth in zip(names, depths):
         raw.append(folder / "depth" / f"{name}.png")
@@ -108,11 +111,13 @@ def write_contact_sheet(path: Path, images: torch.Tensor, count: int = 8, column
     iio.imwrite(path, to_uint8(sheet))
 
 
-def write_depth_sheet(path: Path, images: torch.Tensor, depths: torch.Tensor, count: int = 16, columns: int = 8) -> None:
+def write_depth_sheet(
+    path: Path, images: torch.Tensor, depths: torch.Tensor, limits: tuple[float, float], count: int = 16, columns: int = 8
+) -> None:
     """Up to ``count`` evenly spaced frames of (N, 3, H, W) in [0, 1], each above its depth preview
-    (the colours of ``depth_preview/``: one disparity range for all N depth maps (N, 1, H, W)), as a
+    (depth maps (N, 1, H, W) coloured over the disparity ``limits``, as in ``depth_preview/``), as a
     contact sheet."""
-    low, high = disparity_range(depths)
+    low, high = limits
     picks = evenly_spaced(len(images), count)
     previews = torch.stack([torch.from_numpy(colourise(depths[i], low, high)) for i in picks.tolist()])
     tiles = torch.cat([images[picks].cpu().float(), previews.movedim(-1, -3).float() / 255], dim=-2)

@@ -182,10 +182,11 @@ def predict(cfg: DictConfig, on_accepted: Callable[[], object] | None = None) ->
     if clips:
         adapt(cfg, module, images, K, clips, summary)
     depths = inference.depth_maps(model, images, K, cfg.batch_size, cfg.depth_source, track)
+    limits = outputs.disparity_range(depths)  # one colour range for the clip's previews and its sheet
     files["depth"], files["depth_preview"] = [
-        [str(p) for p in paths] for paths in outputs.write_depths(out, frames.names, depths)
+        [str(p) for p in paths] for paths in outputs.write_depths(out, frames.names, depths, limits)
     ]
-    outputs.write_depth_sheet(out / "depth_sheet.png", images, depths)
+    outputs.write_depth_sheet(out / "depth_sheet.png", images, depths, limits)
     files["depth_sheet"] = str(out / "depth_sheet.png")
     c2w = write_trajectory(cfg, model, frames, out, summary) if frames.kind != "image" else None
     mpi, amplitude = write_novel_views(cfg, model, images[frame], K, depths[frame], c2w, frame, out, summary)

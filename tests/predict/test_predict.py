@@ -164,12 +164,12 @@ def test_command_line(tmp_path, tiny_checkpoint, scene_video):
 
 
 def test_depth_sheet_shows_evenly_spaced_frames_above_their_depth(tmp_path):
-    from mononerf.predict.outputs import write_depth_sheet
+    from mononerf.predict.outputs import disparity_range, write_depth_sheet
 
     count, h, w = 30, 8, 10
     images = torch.arange(count, dtype=torch.float32).div(255).view(count, 1, 1, 1).expand(count, 3, h, w)
     depths = torch.linspace(0.5, 5.0, count).view(count, 1, 1, 1).expand(count, 1, h, w)
-    write_depth_sheet(tmp_path / "sheet.png", images, depths)
+    write_depth_sheet(tmp_path / "sheet.png", images, depths, disparity_range(depths))
     sheet = iio.imread(tmp_path / "sheet.png")
     assert sheet.shape == (2 * (2 * h) + 2, 8 * w + 7 * 2, 3)  # 16 of 30 frames, 8 columns
     tiles = [sheet[r * (2 * h + 2) : r * (2 * h + 2) + 2 * h, c * (w + 2) : c * (w + 2) + w] for r in range(2) for c in range(8)]
