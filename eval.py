@@ -4,7 +4,6 @@
 model's predictions. Protocols, options and output files: docs/evaluation.md.
 """
 
-import sys
 
 import hydra
 from omegaconf import DictConfig
@@ -14,7 +13,7 @@ from mononerf.config import ConfigError
 from mononerf.evaluation.io import PredictionError
 from mononerf.evaluation.runner import evaluate
 from mononerf.lit.checkpoint_io import CheckpointError
-from mononerf.run_config import record_config
+from mononerf.run_config import exit_refused, record_config
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="eval")
@@ -23,7 +22,7 @@ def main(cfg: DictConfig) -> None:
     try:
         evaluate(cfg)
     except (ConfigError, CheckpointError, PredictionError, *DATA_ERRORS) as err:  # one line, not Hydra's traceback
-        sys.exit(f"{type(err).__name__}: {err}")
+        exit_refused(f"{type(err).__name__}: {err}")
 
 
 if __name__ == "__main__":

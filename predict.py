@@ -13,7 +13,7 @@ from omegaconf import DictConfig
 
 from mononerf.predict.errors import PredictError
 from mononerf.predict.pipeline import predict
-from mononerf.run_config import record_config
+from mononerf.run_config import exit_refused, record_config
 
 LIST_KEYS = re.compile(r"^(intrinsics|size)=([^\[\]'\"]*,[^\[\]'\"]*)$")
 
@@ -28,7 +28,7 @@ def main(cfg: DictConfig) -> None:
     try:
         predict(cfg, on_accepted=lambda: record_config(cfg))
     except PredictError as err:
-        sys.exit(f"error: {err}")
+        exit_refused(f"error: {err}")
 
 
 if __name__ == "__main__":

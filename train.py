@@ -4,7 +4,6 @@ See README.md ("Training") for the config groups, resuming and sweeps.
 """
 
 import logging
-import sys
 from pathlib import Path
 
 import hydra
@@ -16,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from datamodules.errors import DATA_ERRORS
 from mononerf.config import ConfigError, build_module, check_resumable, validate
 from mononerf.lit.checkpoint_io import CheckpointError
-from mononerf.run_config import record_config
+from mononerf.run_config import exit_refused, record_config
 from mononerf.sweep import run_job
 
 log = logging.getLogger("mononerf.train")
@@ -75,7 +74,7 @@ def main(cfg: DictConfig) -> float | None:
             check_resumable(cfg, ckpt_path)
         metrics = run_job(cfg, lambda job_cfg: train(job_cfg, ckpt_path))
     except (ConfigError, CheckpointError, *DATA_ERRORS) as err:  # one line, not Hydra's traceback
-        sys.exit(f"{type(err).__name__}: {err}")
+        exit_refused(f"{type(err).__name__}: {err}")
     return metrics.get("val/loss")
 
 

@@ -6,10 +6,13 @@ already holds a run (a resumed training run, a prediction's ``out``), a session 
 refused (another model config, an earlier prediction without ``overwrite=true``) would replace the
 record of the run that made the folder. So ``conf/hydra/default.yaml`` and ``conf/predict.yaml``
 set ``hydra.output_subdir: null`` and the entry points call ``record_config`` once their checks
-have passed.
+have passed. ``exit_refused`` ends a refused session with its reason, in the run's log file too.
 """
 
+import logging
+import sys
 from pathlib import Path
+from typing import NoReturn
 
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
@@ -27,3 +30,14 @@ def record_config(cfg: DictConfig) -> Path:
     for name, node in records.items():  # hydra.yaml: the {"hydra": ...} node, as Hydra writes it
         (folder / name).write_text(OmegaConf.to_yaml(node), encoding="utf-8")
     return folder
+
+
+def exit_refused(message: str) -> NoReturn:
+    """End a refused session: ``message`` as the one line on stderr (no traceback) and, as an error
+    record, in the run folder's log file (Hydra's ``<task>.log``, which would otherwise be left
+    empty, or end with the last session's lines and say nothing of this one)."""
+    record = logging.LogRecord("mononerf", logging.ERROR, __file__, 0, message, None, None)
+    for handler in logging.getLogger().handlers:
+        if isinstance(handler, logging.FileHandler):
+            handler.handle(record)
+    sys.exit(message)

@@ -67,20 +67,23 @@ def test_exactly_one_source_of_predictions(tmp_path):
 def test_eval_py_stops_with_one_line_naming_the_problem(tmp_path):
     garbage = tmp_path / "labeled.mat"
     garbage.write_text("not a MATLAB file")  # h5py's own error does not name the file
-    for overrides, line in (
+    cases = (
         ([f"ckpt_path={tmp_path / 'missing.ckpt'}"], f"CheckpointError: ckpt_path={tmp_path / 'missing.ckpt'}: no such checkpoint file"),
         ([f"predictions={tmp_path / 'none'}"], f"ConfigError: predictions: no such folder: {tmp_path / 'none'}"),
         (
             [f"predictions={tmp_path}", "data=nyu", f"data.root={garbage}"],
             f"DatasetFormatError: {garbage}: not an HDF5 file (expected the NYU labeled .mat (MATLAB v7.3) or a folder of PNG pairs)",
         ),
-    ):
+    )
+    for overrides, line in cases:
         proc = subprocess.run(
             [sys.executable, "eval.py", f"paths.log_dir={tmp_path}", *overrides], cwd=CONF.parent, capture_output=True, text=True
         )
         assert proc.returncode != 0 and proc.stderr.strip().splitlines() == [line], proc.stderr[-2000:]
     runs = list((tmp_path / "eval").iterdir())  # each run folder records its config (.hydra/)
     assert runs and all((run / ".hydra" / "config.yaml").is_file() for run in runs)
+    logs = "".join((run / "eval.log").read_text() for run in runs)  # and its log the reason it stopped
+    assert all(logs.count(line) == 1 for _, line in cases)
 
 
 @pytest.fixture(scope="module")

@@ -160,6 +160,7 @@ def test_command_line(tmp_path, tiny_checkpoint, scene_video):
     failed = subprocess.run([*command, "fps=0"], cwd=ROOT, capture_output=True, text=True)
     assert failed.returncode != 0 and "Traceback" not in failed.stderr
     assert failed.stderr.strip().splitlines() == ["error: fps=0: must be a positive frame rate or null"]
+    assert (tmp_path / "cli" / "predict.log").read_text().strip().endswith("error: fps=0: must be a positive frame rate or null")
     assert (tmp_path / "cli" / ".hydra" / "overrides.yaml").read_text() == overrides  # the refused run's is not recorded
 
 
