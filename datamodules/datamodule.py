@@ -64,6 +64,8 @@ class VideoDataModule(L.LightningDataModule):
         depth_size: "working" (nearest-resized to (H, W)) or "native" (GT file resolution).
         load_depth: add GT depth to samples whose frames all have it.
         clip_length, interval: training clips. ratio: fraction (0, 1] of training sequences kept.
+        mirror: the train loader mirrors each clip left to right with probability 1/2
+            (``transforms.mirror_clip``: images, depth, intrinsics and poses together).
         task: sampler of the test loader; val_task: sampler of the val loader.
         pose_clip_length, pose_max_sequences, pose_clips_per_sequence: pose-evaluation windows.
         nvs_gap, nvs_stride: target offset and source step of NVS pairs; nvs_pair_list: a
@@ -95,6 +97,7 @@ class VideoDataModule(L.LightningDataModule):
         clip_length: int = 3,
         interval: int = 5,
         ratio: float = 1.0,
+        mirror: bool = False,
         task: str = "train",
         val_task: str = "train",
         pose_clip_length: int = 30,
@@ -250,7 +253,8 @@ class VideoDataModule(L.LightningDataModule):
             hint = self._span_hint(self.tasks[role], sequences)
             raise DataConfigError(f"no {self.tasks[role]} samples for the {role} loader{hint}.\n{self.summary()}")
         skip = role != "test"
-        return ClipDataset(sequences, clips, self.image_size, hp.resize, hp.depth_size, hp.load_depth, skip)
+        mirror = role == "train" and hp.mirror
+        return ClipDataset(sequences, clips, self.image_size, hp.resize, hp.depth_size, hp.load_depth, skip, mirror)
 
     def _span_hint(self, task: str, sequences: list[Sequence]) -> str:
         """Why no sequence holds a ``task`` sample, when their length is the reason ("" otherwise)."""

@@ -10,7 +10,7 @@ from torch.utils.data import Dataset
 from datamodules.clips import Clip
 from datamodules.errors import DataWarning, FrameReadError
 from datamodules.sequence import Sequence
-from datamodules.transforms import DEPTH_SIZES, RESIZE_MODES, crop_box, fit_depth, fit_image, pixel_intrinsics
+from datamodules.transforms import DEPTH_SIZES, RESIZE_MODES, crop_box, fit_depth, fit_image, mirror_clip, pixel_intrinsics
 
 DEPTH_ASPECT_TOLERANCE = 0.02  # ScanNet: depth 640x480 for colour 1296x968, 0.4% apart
 
@@ -39,6 +39,7 @@ class ClipDataset(Dataset):
         depth_size: str = "working",
         load_depth: bool = True,
         skip_unreadable: bool = False,
+        mirror: bool = False,
     ):
         if resize not in RESIZE_MODES:
             raise ValueError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
@@ -51,6 +52,7 @@ class ClipDataset(Dataset):
         self.depth_size = depth_size
         self.load_depth = load_depth
         self.skip_unreadable = skip_unreadable
+        self.mirror = mirror
 
     def __len__(self) -> int:
         return len(self.clips)
@@ -87,6 +89,8 @@ class ClipDataset(Dataset):
         sizes = [rgb.shape[:2] for rgb in rgbs]
         if self.load_depth and sequence.has_depth[frames].all():
             sample["depth"] = self._depths(sequence, frames, sizes)
+        if self.mirror and bool(torch.rand(()) < 0.5):
+            sample = mirror_clip(sample)
         return sample
 
     def _depths(self, sequence: Sequence, frames: list[int], image_sizes: list[tuple[int, int]]):

@@ -29,13 +29,14 @@ from pathlib import Path
 
 import lightning as L
 import numpy as np
+import torch
 from litdata import StreamingDataLoader, StreamingDataset, optimize
 
 from datamodules.dataset import ClipDataset, collate_samples, frames_sample
 from datamodules.errors import DataWarning, FrameReadError
 from datamodules.image_io import decode_rgb
 from datamodules.sequence import FileSequence
-from datamodules.transforms import RESIZE_MODES
+from datamodules.transforms import RESIZE_MODES, mirror_clip
 
 FORMAT = "mononerf-clips-1"
 ROLES = ("train", "val")
@@ -119,7 +120,8 @@ def convert(datamodule, out: str | Path, chunk_bytes: str = "64MB", num_workers:
 
 # ------------------------------------------------------------------------------- reading
 class ShardClips(StreamingDataset):
-    """Clips from ``<shards>/<role>`` as sample dicts (the keys of ``ClipDataset`` without depth)."""
+    """Clips from ``<shards>/<role>`` as sample dicts (the keys of ``ClipDataset`` without depth);
+    with ``mirror``, each mirrored left to right with probability 1/2 (``transforms.mirror_clip``)."""
 
     def __init__(
         self,
@@ -129,19 +131,21 @@ class ShardClips(StreamingDataset):
         shuffle: bool = False,
         seed: int = 0,
         drop_last: bool | None = None,
+        mirror: bool = False,
     ):
         if not (Path(input_dir) / "index.json").is_file():
             raise FileNotFoundError(f"{input_dir}: no LitData index.json (convert with `python -m datamodules.convert`)")
         super().__init__(str(input_dir), shuffle=shuffle, seed=seed, drop_last=drop_last)
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.resize = resize
+        self.mirror = mirror
 
     def __getitem__(self, index) -> dict:
         record = super().__getitem__(index)
         frame_ids = json.loads(record["frame_ids"])
         names = [f"{record['sequence']}/{frame} in {self.input_dir.path}" for frame in frame_ids]
         rgbs = [decode_rgb(record[f"image_{i}"], name) for i, name in enumerate(names)]
-        return frames_sample(
+        sample = frames_sample(
             rgbs,
             record["intrinsics"],
             record["c2w"],
@@ -152,6 +156,7 @@ class ShardClips(StreamingDataset):
             self.image_size,
             self.resize,
         )
+        return mirror_clip(sample) if self.mirror and bool(torch.rand(()) < 0.5) else sample
 
 
 class ShardDataModule(L.LightningDataModule):
@@ -160,6 +165,7 @@ class ShardDataModule(L.LightningDataModule):
     Args:
         root: the folder given to ``--to``.
         image_size: working (H, W); resize: "squash" or "crop".
+        mirror: the train loader mirrors each clip left to right with probability 1/2.
         batch_size: training batch; eval_batch_size: validation batch.
         num_workers: loader workers (each reads its own chunks). seed: shuffle order.
 
@@ -171,6 +177,7 @@ class ShardDataModule(L.LightningDataModule):
         root: str,
         image_size: tuple[int, int] = (256, 256),
         resize: str = "squash",
+        mirror: bool = False,
         batch_size: int = 4,
         eval_batch_size: int = 1,
         num_workers: int = 4,
@@ -192,7 +199,8 @@ class ShardDataModule(L.LightningDataModule):
 
     def _loader(self, role: str, batch_size: int, shuffle: bool) -> StreamingDataLoader:
         hp = self.hparams
-        dataset = ShardClips(self.root / role, hp.image_size, hp.resize, shuffle=shuffle, seed=hp.seed)
+        mirror = role == "train" and hp.mirror
+        dataset = ShardClips(self.root / role, hp.image_size, hp.resize, shuffle=shuffle, seed=hp.seed, mirror=mirror)
         return StreamingDataLoader(
             dataset, batch_size=batch_size, num_workers=hp.num_workers, collate_fn=collate_samples
         )

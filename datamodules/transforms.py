@@ -72,3 +72,22 @@ def fit_depth(depth: np.ndarray, out_hw: tuple[int, int], resize: str, depth_siz
     if depth_size == "working" and region.shape != tuple(out_hw):
         region = cv2.resize(region, (out_hw[1], out_hw[0]), interpolation=cv2.INTER_NEAREST_EXACT)
     return torch.from_numpy(np.ascontiguousarray(region, dtype=np.float32)).unsqueeze(0)
+
+
+MIRROR_X = torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0]))  # x → −x, in the world and in every camera
+
+
+def mirror_clip(sample: dict) -> dict:
+    """The clip mirrored left to right, as if the world were: images and depth maps flipped along
+    their width, ``cx`` → ``W − 1 − cx`` (pixel centres at integers), ``c2w`` → ``M c2w M`` with
+    ``M = diag(−1, 1, 1, 1)`` (so every relative pose ``T`` becomes ``M T M``). The mirrored clip is
+    what a camera with mirrored intrinsics would film moving through a mirrored room: the losses'
+    geometry holds for it unchanged. Returns a new dict; the other keys are shared."""
+    images = sample["images"].flip(-1)
+    K = sample["K"].clone()
+    K[:, 0, 2] = images.shape[-1] - 1 - K[:, 0, 2]
+    mirror = MIRROR_X.to(sample["c2w"])
+    out = {**sample, "images": images, "K": K, "c2w": mirror @ sample["c2w"] @ mirror}
+    if "depth" in sample:
+        out["depth"] = sample["depth"].flip(-1)
+    return out

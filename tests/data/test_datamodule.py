@@ -61,6 +61,35 @@ def test_training_order_is_shuffled_and_seeded(tiny_re10k):
     assert clip_keys(val) == clip_keys(val) == in_order
 
 
+def test_mirror_flips_about_half_the_training_clips_and_no_val_clip(tiny_re10k):
+    """The tiny set's camera moves +0.5 along x between clip frames: -0.5 in a mirrored clip."""
+    dm = make(tiny_re10k, mirror=True)
+    dm.setup("fit")
+    plain = make(tiny_re10k)
+    plain.setup("fit")
+    train, reference = dm.datasets["train"], plain.datasets["train"]
+
+    def draws(seed: int) -> list[bool]:
+        torch.manual_seed(seed)
+        mirrored = []
+        for i in range(100):
+            sample, original = train[i % len(train)], reference[i % len(train)]
+            step = float(sample["c2w"][1, 0, 3] - sample["c2w"][0, 0, 3])
+            assert step in (0.5, -0.5)
+            flipped = step < 0
+            expected = original["images"].flip(-1) if flipped else original["images"]
+            assert torch.equal(sample["images"], expected) and torch.equal(sample["depth"], original["depth"])
+            cx = sample["K"][:, 0, 2]
+            torch.testing.assert_close(cx, 24 - 1 - original["K"][:, 0, 2] if flipped else original["K"][:, 0, 2])
+            mirrored.append(flipped)
+        return mirrored
+
+    first = draws(0)
+    assert 35 <= sum(first) <= 65 and draws(0) == first  # about half, the same for the same seed
+    val = dm.datasets["val"]
+    assert not val.mirror and all(float(v["c2w"][1, 0, 3] - v["c2w"][0, 0, 3]) == 0.5 for v in val)
+
+
 def test_ratio_keeps_seeded_training_sequences(tiny_re10k):
     dm = make(tiny_re10k, ratio=0.34)
     dm.setup("fit")

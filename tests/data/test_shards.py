@@ -44,6 +44,21 @@ def test_shards_hold_the_same_clips_as_the_folders(shards, synthetic_root, role)
     assert meta["clips"]["interval"] == 5 and meta["chunks"]["train"] > 1  # several chunks to split between workers
 
 
+def test_mirror_applies_to_the_train_shards_only(shards):
+    dm = ShardDataModule(str(shards), image_size=SIZE, mirror=True, num_workers=0)
+    train, val = dm.train_dataloader().dataset, dm.val_dataloader().dataset
+    assert train.mirror and not val.mirror
+    plain = {key(s): s for s in ShardClips(shards / "train", SIZE)}
+    torch.manual_seed(0)
+    flipped = 0
+    for sample in (train[i] for i in range(len(train))):
+        original = plain[key(sample)]
+        same = torch.equal(sample["images"], original["images"])
+        assert same or torch.equal(sample["images"], original["images"].flip(-1))
+        flipped += not same
+    assert 0 < flipped < len(train)
+
+
 def batch_keys(batch) -> list:
     return [(s, tuple(ids)) for s, ids in zip(batch["sequence"], batch["frame_ids"])]
 

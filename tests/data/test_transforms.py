@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from datamodules.transforms import crop_box, fit_depth, fit_image, pixel_intrinsics
+from datamodules.transforms import crop_box, fit_depth, fit_image, mirror_clip, pixel_intrinsics
 
 
 def test_crop_box_landscape_and_portrait():
@@ -57,3 +57,49 @@ def test_depth_working_and_native():
     assert set(np.unique(working.numpy())) == {0.0, 3.0}  # nearest: no blended depths
     with pytest.raises(ValueError):
         fit_depth(depth, (256, 256), "crop", "half")
+
+
+def _project(K: torch.Tensor, T: torch.Tensor, pixels: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+    """(N, 2) pixels of one camera, at their depths, seen from another through T and K."""
+    rays = torch.cat([pixels, torch.ones(len(pixels), 1, dtype=K.dtype)], 1) @ torch.linalg.inv(K).T
+    points = (rays * depth[:, None]) @ T[:3, :3].T + T[:3, 3]
+    projected = points @ K.T
+    return projected[:, :2] / projected[:, 2:]
+
+
+def test_a_mirrored_clip_has_the_mirrored_geometry(clip_batch):
+    """A source pixel and its GT depth land on the target pixel (u, v) in the clip and on
+    (W − 1 − u, v) in the mirrored clip: intrinsics and poses are mirrored with the images."""
+    sample = {key: value[0] for key, value in clip_batch.items() if key in ("images", "K", "c2w", "depth")}
+    mirrored = mirror_clip(sample)
+    W = sample["images"].shape[-1]
+    assert torch.equal(mirrored["images"], sample["images"].flip(-1)) and torch.equal(mirrored["depth"], sample["depth"].flip(-1))
+    generator = torch.Generator().manual_seed(0)
+    pixels = torch.stack([torch.randint(0, W, (50,), generator=generator), torch.randint(0, 64, (50,), generator=generator)], 1)
+    s, t = 1, 2
+    landed = {}
+    for name, clip, columns in (("clip", sample, pixels[:, 0]), ("mirrored", mirrored, W - 1 - pixels[:, 0])):
+        c2w, K = clip["c2w"].double(), clip["K"].double()
+        depth = clip["depth"][s, 0, pixels[:, 1], columns].double()
+        at = torch.stack([columns, pixels[:, 1]], 1).double()
+        landed[name] = _project(K[s], torch.linalg.inv(c2w[t]) @ c2w[s], at, depth)
+    assert (sample["depth"][s, 0, pixels[:, 1], pixels[:, 0]] > 0).all()
+    torch.testing.assert_close(landed["mirrored"][:, 0], W - 1 - landed["clip"][:, 0], atol=1e-4, rtol=0)
+    torch.testing.assert_close(landed["mirrored"][:, 1], landed["clip"][:, 1], atol=1e-4, rtol=0)
+    assert landed["clip"][:, 0].sub(pixels[:, 0]).abs().max() > 0.5  # the camera moved: not a trivial check
+
+
+def test_the_reprojection_loss_of_a_mirrored_clip_is_unchanged(clip_batch):
+    """With GT depth and poses, the photometric reprojection of the targets into the source costs
+    the same in the mirrored clip (the mirror is a symmetry of the losses' geometry)."""
+    from mononerf.losses.calibration import reprojection
+
+    losses = []
+    for mirror in (False, True):
+        items = [{key: clip_batch[key][b] for key in ("images", "K", "c2w", "depth")} for b in range(len(clip_batch["images"]))]
+        items = [mirror_clip(item) if mirror else item for item in items]
+        images, K, c2w, depth = (torch.stack([item[key] for item in items]) for key in ("images", "K", "c2w", "depth"))
+        T_s2t = torch.stack([torch.linalg.inv(c2w[:, t]) @ c2w[:, 1] for t in (0, 2)], 1)
+        loss, _ = reprojection(images[:, 1], images[:, [0, 2]], depth[:, 1], T_s2t, K[:, 1])
+        losses.append(loss)
+    torch.testing.assert_close(losses[1], losses[0], atol=2e-5, rtol=0)
