@@ -9,11 +9,18 @@ the translation column of the world-to-camera matrices instead (``−Rᵀc``), w
 Autoencoder protocol compares; the two differ whenever the camera rotates.
 
 kornia has no Sim(3) / Umeyama solver, so :func:`umeyama_sim3` is a closed-form SVD solution here.
+
+The step correlations (:data:`STEP_NAMES`) ask whether the estimate follows the motion at all: each
+step's translation and rotation vector, in the earlier camera's axes, against the GT's, as a
+Pearson correlation per component over every step of every clip. They need no alignment and are
+scale-free; a pose network that gives every pair one motion scores about 0 (undefined, NaN, when
+its steps are all identical), one that has the sign of a component wrong scores near −1.
 """
 
 from typing import Literal
 
 import torch
+from kornia.geometry.conversions import rotation_matrix_to_axis_angle
 from kornia.metrics import angle_error_mat, angle_error_vec
 from torchmetrics import Metric
 
@@ -23,6 +30,7 @@ Align = Literal["sim3", "se3", "none"]
 Convention = Literal["centers", "w2c_translation"]
 ATE_NAMES = ("ate_rmse", "ate_mean", "ate_max")
 RPE_NAMES = ("rpe_rot_deg", "rpe_trans", "rpe_trans_dir_deg")
+STEP_NAMES = tuple(f"step_corr_{part}{axis}" for part in "tr" for axis in "xyz")  # translation, rotation
 
 
 def umeyama_sim3(
@@ -97,6 +105,13 @@ def relative_errors(est_c2w: torch.Tensor, gt_c2w: torch.Tensor, scale: torch.Te
     }
 
 
+def step_motions(c2w: torch.Tensor) -> torch.Tensor:
+    """(N − 1, 6) motion of each step ``i → i+1`` of an (N, 4, 4) c2w trajectory, in camera i's axes:
+    the translation, then the rotation as an axis-angle vector (radians)."""
+    step = relative_pose(c2w[1:].double(), c2w[:-1].double())  # camera i+1 in camera i's frame
+    return torch.cat([step[:, :3, 3], rotation_matrix_to_axis_angle(step[:, :3, :3].contiguous())], dim=-1)
+
+
 def chain_relative_poses(T_rel: torch.Tensor) -> torch.Tensor:
     """Camera-to-world trajectory (N, 4, 4) from (N−1, 4, 4) relative poses.
 
@@ -123,7 +138,8 @@ class TrajectoryMetrics(Metric):
 
     ``update(est_c2w, gt_c2w)`` takes one clip (N, 4, 4) or a batch of clips (B, N, 4, 4).
     ``compute()`` returns the clip means of :data:`ATE_NAMES`, ``scale`` and :data:`RPE_NAMES`,
-    and ``n_clips``. ``rpe_trans_dir_deg`` averages only clips where it is defined.
+    ``n_clips``, and the step correlations :data:`STEP_NAMES` over all steps (module docstring).
+    ``rpe_trans_dir_deg`` averages only clips where it is defined.
     """
 
     full_state_update = False
@@ -134,8 +150,10 @@ class TrajectoryMetrics(Metric):
         self.align = align
         self.convention = convention
         zero = torch.zeros((), dtype=torch.float64)
-        for name in (*ATE_NAMES, "scale", *RPE_NAMES, "count", "dir_count"):
+        for name in (*ATE_NAMES, "scale", *RPE_NAMES, "count", "dir_count", "steps"):
             self.add_state(name, default=zero.clone(), dist_reduce_fx="sum")
+        for name in ("sum_est", "sum_gt", "sum_est2", "sum_gt2", "sum_cross"):  # per step component
+            self.add_state(name, default=torch.zeros(6, dtype=torch.float64), dist_reduce_fx="sum")
 
     def clip_metrics(self, est_c2w: torch.Tensor, gt_c2w: torch.Tensor) -> dict[str, torch.Tensor]:
         """All per-clip values for one (N, 4, 4) clip."""
@@ -154,9 +172,22 @@ class TrajectoryMetrics(Metric):
                 self.rpe_trans_dir_deg += clip["rpe_trans_dir_deg"]
                 self.dir_count += 1
             self.count += 1
+            e, g = step_motions(est), step_motions(gt)
+            self.steps += len(e)
+            self.sum_est += e.sum(0)
+            self.sum_gt += g.sum(0)
+            self.sum_est2 += (e * e).sum(0)
+            self.sum_gt2 += (g * g).sum(0)
+            self.sum_cross += (e * g).sum(0)
 
     def compute(self) -> dict[str, torch.Tensor]:
         out = {name: getattr(self, name) / self.count for name in (*ATE_NAMES, "scale", "rpe_rot_deg", "rpe_trans")}
         out["rpe_trans_dir_deg"] = self.rpe_trans_dir_deg / self.dir_count
         out["n_clips"] = self.count.long()
+        n = self.steps
+        var_est, var_gt = n * self.sum_est2 - self.sum_est**2, n * self.sum_gt2 - self.sum_gt**2
+        defined = (var_est > 1e-9 * n * self.sum_est2) & (var_gt > 1e-9 * n * self.sum_gt2)  # not constant
+        corr = (n * self.sum_cross - self.sum_est * self.sum_gt) / (var_est * var_gt).clamp_min(1e-300).sqrt()
+        corr = torch.where(defined, corr, torch.full_like(corr, float("nan")))
+        out.update(zip(STEP_NAMES, corr.unbind()))
         return out

@@ -74,7 +74,7 @@ def test_export_round_trip_reproduces_model_metrics(tmp_path):
     assert torch.allclose(c2w[8], torch.eye(4, dtype=torch.float64))  # each clip chained from its first frame
     file_metrics, _ = run(PoseEvaluation(predictions=str(tmp_path)))
     for name in model_metrics:
-        assert file_metrics[name].item() == pytest.approx(model_metrics[name].item(), rel=1e-6, abs=1e-9), name
+        assert file_metrics[name].item() == pytest.approx(model_metrics[name].item(), rel=1e-6, abs=1e-9, nan_ok=True), name
 
 
 def test_tum_round_trip_and_timestamp_matching(tmp_path):

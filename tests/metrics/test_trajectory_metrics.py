@@ -8,6 +8,7 @@ from kornia.geometry.conversions import axis_angle_to_rotation_matrix
 
 from mononerf.geometry.poses import invert_rigid, relative_pose
 from mononerf.metrics.trajectory import (
+    STEP_NAMES,
     TrajectoryMetrics,
     ate,
     chain_relative_poses,
@@ -141,3 +142,29 @@ def test_metric_averages_clips_and_two_updates_equal_one():
     per_clip = [ate(positions_from_c2w(e), positions_from_c2w(g))["ate_rmse"] for e, g in zip(est, gt)]
     assert b["ate_rmse"].item() == pytest.approx(torch.stack(per_clip).mean().item(), rel=1e-12)
     assert b["n_clips"].item() == 3
+
+
+def test_step_correlations():
+    """1 for the GT's motion at another scale, −1 for a component of the wrong sign, undefined for
+    one motion at every step; pooled over the steps of all clips."""
+    gt = torch.stack([random_c2w(12, s) for s in range(2)])
+    half = gt.clone()
+    half[..., :3, 3] *= 0.5
+    metric = TrajectoryMetrics()
+    metric.update(half, gt)
+    out = metric.compute()
+    assert all(out[name].item() == pytest.approx(1.0, abs=1e-9) for name in STEP_NAMES)
+    mirror = torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=F64))
+    mirrored = TrajectoryMetrics()
+    mirrored.update(mirror @ gt @ mirror, gt)  # x translation, y and z rotation change sign
+    out = mirrored.compute()
+    signs = {"tx": -1, "ty": 1, "tz": 1, "rx": 1, "ry": -1, "rz": -1}
+    for axis, sign in signs.items():
+        assert out[f"step_corr_{axis}"].item() == pytest.approx(sign, abs=1e-9), axis
+    straight = TrajectoryMetrics()
+    one_motion = chain_relative_poses(relative_pose(gt[0, 1:2], gt[0, 0:1]).expand(11, 4, 4))
+    straight.update(torch.stack([one_motion, one_motion]), gt)
+    assert all(straight.compute()[name].isnan() for name in STEP_NAMES)
+    noisy = TrajectoryMetrics()
+    noisy.update(torch.stack([random_c2w(12, s + 20) for s in range(2)]), gt)  # unrelated motion
+    assert all(abs(noisy.compute()[name].item()) < 0.5 for name in STEP_NAMES)
