@@ -65,7 +65,8 @@ class VideoDataModule(L.LightningDataModule):
         load_depth: add GT depth to samples whose frames all have it.
         clip_length, interval: training clips. ratio: fraction (0, 1] of training sequences kept.
         mirror: the train loader mirrors each clip left to right with probability 1/2
-            (``transforms.mirror_clip``: images, depth, intrinsics and poses together).
+            (``transforms.mirror_clip``: images, depth, intrinsics and poses together); the
+            configs set it, the default ``False`` reads a dataset as it is.
         task: sampler of the test loader; val_task: sampler of the val loader.
         pose_clip_length, pose_max_sequences, pose_clips_per_sequence: pose-evaluation windows.
         nvs_gap, nvs_stride: target offset and source step of NVS pairs; nvs_pair_list: a

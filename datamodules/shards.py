@@ -165,7 +165,8 @@ class ShardDataModule(L.LightningDataModule):
     Args:
         root: the folder given to ``--to``.
         image_size: working (H, W); resize: "squash" or "crop".
-        mirror: the train loader mirrors each clip left to right with probability 1/2.
+        mirror: the train loader mirrors each clip left to right with probability 1/2 (the
+            config sets it).
         batch_size: training batch; eval_batch_size: validation batch.
         num_workers: loader workers (each reads its own chunks). seed: shuffle order.
 

@@ -15,7 +15,7 @@ load_depth: true
 clip_length: 3
 interval: 5              # exported frames between clip frames
 ratio: 1.0
-mirror: false            # train loader: each clip mirrored left to right with probability 1/2
+mirror: true             # train loader: each clip mirrored left to right with probability 1/2 (README: measured)
 task: train
 val_task: train
 pose_clip_length: 30

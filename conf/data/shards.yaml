@@ -6,7 +6,7 @@ _target_: datamodules.shards.ShardDataModule
 root: ${paths.data_dir}/shards
 image_size: [256, 256]   # [H, W]
 resize: squash           # squash | crop
-mirror: false            # train loader: each clip mirrored left to right with probability 1/2
+mirror: true             # train loader: each clip mirrored left to right with probability 1/2 (README: measured)
 batch_size: 4
 eval_batch_size: 1
 num_workers: 8
