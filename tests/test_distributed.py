@@ -11,6 +11,7 @@ import pytest
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
+from kornia.geometry.conversions import axis_angle_to_rotation_matrix
 
 from datamodules.datamodule import VideoDataModule
 from mononerf.metrics.depth import DepthMetrics
@@ -71,8 +72,9 @@ def trajectory_batches(seed: int = 0) -> list[tuple[torch.Tensor, torch.Tensor]]
     batches = []
     for _ in range(4):
         est, gt = torch.eye(4).repeat(1, 30, 1, 1), torch.eye(4).repeat(1, 30, 1, 1)
-        est[..., :3, 3] = torch.randn(1, 30, 3, generator=g).cumsum(1)
-        gt[..., :3, 3] = torch.randn(1, 30, 3, generator=g).cumsum(1)
+        for c2w in (est, gt):  # random walks, turning a little each frame
+            c2w[0, :, :3, :3] = axis_angle_to_rotation_matrix(0.1 * torch.randn(30, 3, generator=g))
+            c2w[..., :3, 3] = torch.randn(1, 30, 3, generator=g).cumsum(1)
         batches.append((est, gt))
     return batches
 
