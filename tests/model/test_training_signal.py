@@ -121,6 +121,11 @@ def test_ground_truth_depth_and_pose_give_near_zero_reprojection(clip_batch):
     zero, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, torch.eye(4).expand_as(T), b["K"][:, s])
     wrong, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, torch.linalg.inv(T), b["K"][:, s])
     assert gt < 0.5 * zero and gt < 0.5 * wrong
+    motion = torch.linalg.inv(T)  # each target camera in the source camera's frame
+    assert (motion[..., 0, 3].abs() > 0.02).all()  # every pair moves sideways too
+    motion[..., 0, 3] *= -1  # the same steps, sideways the other way
+    sideways, _ = reprojection(b["images"][:, s], b["images"][:, targets], depth, torch.linalg.inv(motion), b["K"][:, s])
+    assert gt < 0.8 * sideways  # the loss tells the sign of the sideways motion (its x axis is the data's)
 
 
 @pytest.mark.slow
