@@ -4,7 +4,6 @@
 model's predictions. Protocols, options and output files: docs/evaluation.md.
 """
 
-
 import hydra
 from omegaconf import DictConfig
 

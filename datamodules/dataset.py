@@ -10,7 +10,7 @@ from torch.utils.data import Dataset
 from datamodules.clips import Clip
 from datamodules.errors import DataWarning, FrameReadError
 from datamodules.sequence import Sequence
-from datamodules.transforms import DEPTH_SIZES, RESIZE_MODES, crop_box, fit_depth, fit_image, mirror_clip, pixel_intrinsics
+from datamodules.transforms import DEPTH_SIZES, RESIZE_MODES, crop_box, fit_depth, fit_image, pixel_intrinsics, random_mirror
 
 DEPTH_ASPECT_TOLERANCE = 0.02  # ScanNet: depth 640x480 for colour 1296x968, 0.4% apart
 
@@ -89,9 +89,7 @@ class ClipDataset(Dataset):
         sizes = [rgb.shape[:2] for rgb in rgbs]
         if self.load_depth and sequence.has_depth[frames].all():
             sample["depth"] = self._depths(sequence, frames, sizes)
-        if self.mirror and bool(torch.rand(()) < 0.5):
-            sample = mirror_clip(sample)
-        return sample
+        return random_mirror(sample) if self.mirror else sample
 
     def _depths(self, sequence: Sequence, frames: list[int], image_sizes: list[tuple[int, int]]):
         """(N, 1, h, w) GT depth of a clip's frames. Each map must have its colour frame's aspect

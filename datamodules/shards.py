@@ -29,14 +29,13 @@ from pathlib import Path
 
 import lightning as L
 import numpy as np
-import torch
 from litdata import StreamingDataLoader, StreamingDataset, optimize
 
 from datamodules.dataset import ClipDataset, collate_samples, frames_sample
 from datamodules.errors import DataWarning, FrameReadError
 from datamodules.image_io import decode_rgb
 from datamodules.sequence import FileSequence
-from datamodules.transforms import RESIZE_MODES, mirror_clip
+from datamodules.transforms import RESIZE_MODES, random_mirror
 
 FORMAT = "mononerf-clips-1"
 ROLES = ("train", "val")
@@ -121,7 +120,7 @@ def convert(datamodule, out: str | Path, chunk_bytes: str = "64MB", num_workers:
 # ------------------------------------------------------------------------------- reading
 class ShardClips(StreamingDataset):
     """Clips from ``<shards>/<role>`` as sample dicts (the keys of ``ClipDataset`` without depth);
-    with ``mirror``, each mirrored left to right with probability 1/2 (``transforms.mirror_clip``)."""
+    with ``mirror``, each mirrored left to right with probability 1/2 (``transforms.random_mirror``)."""
 
     def __init__(
         self,
@@ -156,7 +155,7 @@ class ShardClips(StreamingDataset):
             self.image_size,
             self.resize,
         )
-        return mirror_clip(sample) if self.mirror and bool(torch.rand(()) < 0.5) else sample
+        return random_mirror(sample) if self.mirror else sample
 
 
 class ShardDataModule(L.LightningDataModule):

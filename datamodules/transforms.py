@@ -91,3 +91,8 @@ def mirror_clip(sample: dict) -> dict:
     if "depth" in sample:
         out["depth"] = sample["depth"].flip(-1)
     return out
+
+
+def random_mirror(sample: dict) -> dict:
+    """``mirror_clip(sample)`` with probability 1/2, drawn from torch's generator; else ``sample``."""
+    return mirror_clip(sample) if bool(torch.rand(()) < 0.5) else sample

@@ -15,7 +15,7 @@ from kornia.geometry.conversions import axis_angle_to_rotation_matrix
 
 from datamodules.datamodule import VideoDataModule
 from mononerf.metrics.depth import DepthMetrics
-from mononerf.metrics.trajectory import TrajectoryMetrics
+from mononerf.metrics.trajectory import StepCorrelation, TrajectoryMetrics
 
 WORLD = 2
 
@@ -91,6 +91,7 @@ def reduce_worker(rank: int, port: int, out: str) -> None:
     results = {
         "depth": computed(DepthMetrics(), depth_batches()[rank::WORLD]),
         "trajectory": computed(TrajectoryMetrics(), trajectory_batches()[rank::WORLD]),
+        "steps": computed(StepCorrelation(), trajectory_batches()[rank::WORLD]),
     }
     Path(out, f"metrics{rank}.json").write_text(json.dumps(results))
     dist.destroy_process_group()
@@ -98,7 +99,11 @@ def reduce_worker(rank: int, port: int, out: str) -> None:
 
 def test_depth_and_trajectory_metrics_reduce_across_ranks(tmp_path):
     mp.spawn(reduce_worker, args=(free_port(), str(tmp_path)), nprocs=WORLD, join=True)
-    single = {"depth": computed(DepthMetrics(), depth_batches()), "trajectory": computed(TrajectoryMetrics(), trajectory_batches())}
+    single = {
+        "depth": computed(DepthMetrics(), depth_batches()),
+        "trajectory": computed(TrajectoryMetrics(), trajectory_batches()),
+        "steps": computed(StepCorrelation(), trajectory_batches()),
+    }
     for rank in range(WORLD):
         reduced = json.loads((tmp_path / f"metrics{rank}.json").read_text())
         for group, values in single.items():

@@ -19,6 +19,7 @@ from mononerf.evaluation import io
 from mononerf.evaluation.base import Evaluation
 from mononerf.metrics.trajectory import (
     ATE_NAMES,
+    StepCorrelation,
     TrajectoryMetrics,
     align_positions,
     ate,
@@ -72,6 +73,7 @@ class PoseEvaluation(Evaluation):
         self.metrics = TrajectoryMetrics(align, convention)
         self.baseline = TrajectoryMetrics(align, convention)
         self.constant_velocity = TrajectoryMetrics(align, convention)
+        self.step_correlation = StepCorrelation()  # the model's only: the baselines' steps are all one
         self.plots_dir = Path(plots_dir) if plots_dir is not None else None
         self.max_plots = max_plots
         self.exported: dict[str, list[tuple[torch.Tensor, torch.Tensor]]] = defaultdict(list)
@@ -89,6 +91,7 @@ class PoseEvaluation(Evaluation):
         else:
             est = torch.stack([self.load(s, t) for s, t in zip(batch["sequence"], batch["timestamps"])]).to(gt)
         self.metrics.update(est, gt)
+        self.step_correlation.update(est, gt)
         self.baseline.update(torch.eye(4, dtype=gt.dtype, device=gt.device).expand_as(gt), gt)
         self.constant_velocity.update(constant_velocity_trajectory(gt), gt)
         for seq, frames, stamps, e, g in zip(batch["sequence"], batch["frame_ids"], batch["timestamps"], est, gt):
@@ -113,7 +116,7 @@ class PoseEvaluation(Evaluation):
             order = stamps.argsort()
             io.write_tum(self.export / f"{seq}.txt", stamps[order], torch.cat([c for _, c in clips])[order])
         baseline, straight = self.baseline.compute(), self.constant_velocity.compute()
-        return self.metrics.compute(), {
+        return {**self.metrics.compute(), **self.step_correlation.compute()}, {
             **{name: baseline[name] for name in (*ATE_NAMES, "rpe_rot_deg")},  # no rotation: the GT's own per step
             **{f"constant_velocity_{name}": straight[name] for name in (*ATE_NAMES, "rpe_trans_dir_deg")},
         }
@@ -121,6 +124,7 @@ class PoseEvaluation(Evaluation):
     def to(self, device: torch.device) -> "PoseEvaluation":
         super().to(device)
         self.constant_velocity.to(device)
+        self.step_correlation.to(device)
         return self
 
 

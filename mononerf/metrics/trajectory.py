@@ -10,11 +10,12 @@ Autoencoder protocol compares; the two differ whenever the camera rotates.
 
 kornia has no Sim(3) / Umeyama solver, so :func:`umeyama_sim3` is a closed-form SVD solution here.
 
-The step correlations (:data:`STEP_NAMES`) ask whether the estimate follows the motion at all: each
-step's translation and rotation vector, in the earlier camera's axes, against the GT's, as a
-Pearson correlation per component over every step of every clip. They need no alignment and are
-scale-free; a pose network that gives every pair one motion scores about 0 (undefined, NaN, when
-its steps are all identical), one that has the sign of a component wrong scores near −1.
+The step correlations (:class:`StepCorrelation`, :data:`STEP_NAMES`) ask whether the estimate
+follows the motion at all: each step's translation and rotation vector, in the earlier camera's
+axes, against the GT's, as a Pearson correlation per component over every step of every clip.
+They need no alignment and are scale-free; a pose network that gives every pair one motion scores
+about 0 (undefined, NaN, when its steps are all identical), one that has the sign of a component
+wrong scores near −1.
 """
 
 from typing import Literal
@@ -138,8 +139,7 @@ class TrajectoryMetrics(Metric):
 
     ``update(est_c2w, gt_c2w)`` takes one clip (N, 4, 4) or a batch of clips (B, N, 4, 4).
     ``compute()`` returns the clip means of :data:`ATE_NAMES`, ``scale`` and :data:`RPE_NAMES`,
-    ``n_clips``, and the step correlations :data:`STEP_NAMES` over all steps (module docstring).
-    ``rpe_trans_dir_deg`` averages only clips where it is defined.
+    and ``n_clips``. ``rpe_trans_dir_deg`` averages only clips where it is defined.
     """
 
     full_state_update = False
@@ -150,10 +150,8 @@ class TrajectoryMetrics(Metric):
         self.align = align
         self.convention = convention
         zero = torch.zeros((), dtype=torch.float64)
-        for name in (*ATE_NAMES, "scale", *RPE_NAMES, "count", "dir_count", "steps"):
+        for name in (*ATE_NAMES, "scale", *RPE_NAMES, "count", "dir_count"):
             self.add_state(name, default=zero.clone(), dist_reduce_fx="sum")
-        for name in ("sum_est", "sum_gt", "sum_est2", "sum_gt2", "sum_cross"):  # per step component
-            self.add_state(name, default=torch.zeros(6, dtype=torch.float64), dist_reduce_fx="sum")
 
     def clip_metrics(self, est_c2w: torch.Tensor, gt_c2w: torch.Tensor) -> dict[str, torch.Tensor]:
         """All per-clip values for one (N, 4, 4) clip."""
@@ -172,22 +170,50 @@ class TrajectoryMetrics(Metric):
                 self.rpe_trans_dir_deg += clip["rpe_trans_dir_deg"]
                 self.dir_count += 1
             self.count += 1
-            e, g = step_motions(est), step_motions(gt)
-            self.steps += len(e)
-            self.sum_est += e.sum(0)
-            self.sum_gt += g.sum(0)
-            self.sum_est2 += (e * e).sum(0)
-            self.sum_gt2 += (g * g).sum(0)
-            self.sum_cross += (e * g).sum(0)
 
     def compute(self) -> dict[str, torch.Tensor]:
         out = {name: getattr(self, name) / self.count for name in (*ATE_NAMES, "scale", "rpe_rot_deg", "rpe_trans")}
         out["rpe_trans_dir_deg"] = self.rpe_trans_dir_deg / self.dir_count
         out["n_clips"] = self.count.long()
+        return out
+
+
+class StepCorrelation(Metric):
+    """The step correlations :data:`STEP_NAMES` (module docstring); DDP-safe sum states, float64.
+
+    ``update(est_c2w, gt_c2w)`` takes one clip (N, 4, 4) or a batch of clips (B, N, 4, 4), like
+    :class:`TrajectoryMetrics`; ``compute()`` returns ``{name: correlation}``, NaN for a component
+    whose estimated (or GT) steps are all the same. Written here rather than with torchmetrics'
+    ``PearsonCorrCoef``: that one calls a variance negligible relative to the largest deviation from
+    the mean, so an estimate whose steps differ by rounding alone (one motion for every pair) gets
+    arbitrary correlations (±0.25 in the test's case) instead of NaN.
+    """
+
+    full_state_update = False
+    higher_is_better = True
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.add_state("steps", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
+        for name in ("sum_est", "sum_gt", "sum_est2", "sum_gt2", "sum_cross"):  # per step component
+            self.add_state(name, default=torch.zeros(len(STEP_NAMES), dtype=torch.float64), dist_reduce_fx="sum")
+
+    def update(self, est_c2w: torch.Tensor, gt_c2w: torch.Tensor) -> None:
+        if est_c2w.ndim == 3:
+            est_c2w, gt_c2w = est_c2w[None], gt_c2w[None]
+        e = torch.cat([step_motions(c2w) for c2w in est_c2w])
+        g = torch.cat([step_motions(c2w) for c2w in gt_c2w])
+        self.steps += len(e)
+        self.sum_est += e.sum(0)
+        self.sum_gt += g.sum(0)
+        self.sum_est2 += (e * e).sum(0)
+        self.sum_gt2 += (g * g).sum(0)
+        self.sum_cross += (e * g).sum(0)
+
+    def compute(self) -> dict[str, torch.Tensor]:
         n = self.steps
         var_est, var_gt = n * self.sum_est2 - self.sum_est**2, n * self.sum_gt2 - self.sum_gt**2
         defined = (var_est > 1e-9 * n * self.sum_est2) & (var_gt > 1e-9 * n * self.sum_gt2)  # not constant
         corr = (n * self.sum_cross - self.sum_est * self.sum_gt) / (var_est * var_gt).clamp_min(1e-300).sqrt()
         corr = torch.where(defined, corr, torch.full_like(corr, float("nan")))
-        out.update(zip(STEP_NAMES, corr.unbind()))
-        return out
+        return dict(zip(STEP_NAMES, corr.unbind()))

@@ -80,7 +80,8 @@ def test_mirror_flips_about_half_the_training_clips_and_no_val_clip(tiny_re10k):
             expected = original["images"].flip(-1) if flipped else original["images"]
             assert torch.equal(sample["images"], expected) and torch.equal(sample["depth"], original["depth"])
             cx = sample["K"][:, 0, 2]
-            torch.testing.assert_close(cx, 24 - 1 - original["K"][:, 0, 2] if flipped else original["K"][:, 0, 2])
+            W = sample["images"].shape[-1]
+            torch.testing.assert_close(cx, W - 1 - original["K"][:, 0, 2] if flipped else original["K"][:, 0, 2])
             mirrored.append(flipped)
         return mirrored
 

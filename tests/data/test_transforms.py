@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 import torch
+from kornia.geometry.camera import project_points, unproject_points
 
 from datamodules.transforms import crop_box, fit_depth, fit_image, mirror_clip, pixel_intrinsics
+from mononerf.geometry.poses import relative_pose
 
 
 def test_crop_box_landscape_and_portrait():
@@ -60,11 +62,9 @@ def test_depth_working_and_native():
 
 
 def _project(K: torch.Tensor, T: torch.Tensor, pixels: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-    """(N, 2) pixels of one camera, at their depths, seen from another through T and K."""
-    rays = torch.cat([pixels, torch.ones(len(pixels), 1, dtype=K.dtype)], 1) @ torch.linalg.inv(K).T
-    points = (rays * depth[:, None]) @ T[:3, :3].T + T[:3, 3]
-    projected = points @ K.T
-    return projected[:, :2] / projected[:, 2:]
+    """(N, 2) pixels of one camera, at their depths (N,), seen from another through T and K."""
+    points = unproject_points(pixels, depth[:, None], K)  # z-depth along the pixel's ray
+    return project_points(points @ T[:3, :3].T + T[:3, 3], K)
 
 
 def test_a_mirrored_clip_has_the_mirrored_geometry(clip_batch):
@@ -72,17 +72,17 @@ def test_a_mirrored_clip_has_the_mirrored_geometry(clip_batch):
     (W − 1 − u, v) in the mirrored clip: intrinsics and poses are mirrored with the images."""
     sample = {key: value[0] for key, value in clip_batch.items() if key in ("images", "K", "c2w", "depth")}
     mirrored = mirror_clip(sample)
-    W = sample["images"].shape[-1]
+    H, W = sample["images"].shape[-2:]
     assert torch.equal(mirrored["images"], sample["images"].flip(-1)) and torch.equal(mirrored["depth"], sample["depth"].flip(-1))
     generator = torch.Generator().manual_seed(0)
-    pixels = torch.stack([torch.randint(0, W, (50,), generator=generator), torch.randint(0, 64, (50,), generator=generator)], 1)
+    pixels = torch.stack([torch.randint(0, W, (50,), generator=generator), torch.randint(0, H, (50,), generator=generator)], 1)
     s, t = 1, 2
     landed = {}
     for name, clip, columns in (("clip", sample, pixels[:, 0]), ("mirrored", mirrored, W - 1 - pixels[:, 0])):
         c2w, K = clip["c2w"].double(), clip["K"].double()
         depth = clip["depth"][s, 0, pixels[:, 1], columns].double()
         at = torch.stack([columns, pixels[:, 1]], 1).double()
-        landed[name] = _project(K[s], torch.linalg.inv(c2w[t]) @ c2w[s], at, depth)
+        landed[name] = _project(K[s], relative_pose(c2w[s], c2w[t]), at, depth)
     assert (sample["depth"][s, 0, pixels[:, 1], pixels[:, 0]] > 0).all()
     torch.testing.assert_close(landed["mirrored"][:, 0], W - 1 - landed["clip"][:, 0], atol=1e-4, rtol=0)
     torch.testing.assert_close(landed["mirrored"][:, 1], landed["clip"][:, 1], atol=1e-4, rtol=0)
@@ -99,7 +99,7 @@ def test_the_reprojection_loss_of_a_mirrored_clip_is_unchanged(clip_batch):
         items = [{key: clip_batch[key][b] for key in ("images", "K", "c2w", "depth")} for b in range(len(clip_batch["images"]))]
         items = [mirror_clip(item) if mirror else item for item in items]
         images, K, c2w, depth = (torch.stack([item[key] for item in items]) for key in ("images", "K", "c2w", "depth"))
-        T_s2t = torch.stack([torch.linalg.inv(c2w[:, t]) @ c2w[:, 1] for t in (0, 2)], 1)
+        T_s2t = torch.stack([relative_pose(c2w[:, 1], c2w[:, t]) for t in (0, 2)], 1)
         loss, _ = reprojection(images[:, 1], images[:, [0, 2]], depth[:, 1], T_s2t, K[:, 1])
         losses.append(loss)
     torch.testing.assert_close(losses[1], losses[0], atol=2e-5, rtol=0)

@@ -9,6 +9,7 @@ from kornia.geometry.conversions import axis_angle_to_rotation_matrix
 from mononerf.geometry.poses import invert_rigid, relative_pose
 from mononerf.metrics.trajectory import (
     STEP_NAMES,
+    StepCorrelation,
     TrajectoryMetrics,
     ate,
     chain_relative_poses,
@@ -150,21 +151,21 @@ def test_step_correlations():
     gt = torch.stack([random_c2w(12, s) for s in range(2)])
     half = gt.clone()
     half[..., :3, 3] *= 0.5
-    metric = TrajectoryMetrics()
+    metric = StepCorrelation()
     metric.update(half, gt)
     out = metric.compute()
     assert all(out[name].item() == pytest.approx(1.0, abs=1e-9) for name in STEP_NAMES)
     mirror = torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=F64))
-    mirrored = TrajectoryMetrics()
+    mirrored = StepCorrelation()
     mirrored.update(mirror @ gt @ mirror, gt)  # x translation, y and z rotation change sign
     out = mirrored.compute()
     signs = {"tx": -1, "ty": 1, "tz": 1, "rx": 1, "ry": -1, "rz": -1}
     for axis, sign in signs.items():
         assert out[f"step_corr_{axis}"].item() == pytest.approx(sign, abs=1e-9), axis
-    straight = TrajectoryMetrics()
+    straight = StepCorrelation()
     one_motion = chain_relative_poses(relative_pose(gt[0, 1:2], gt[0, 0:1]).expand(11, 4, 4))
     straight.update(torch.stack([one_motion, one_motion]), gt)
     assert all(straight.compute()[name].isnan() for name in STEP_NAMES)
-    noisy = TrajectoryMetrics()
+    noisy = StepCorrelation()
     noisy.update(torch.stack([random_c2w(12, s + 20) for s in range(2)]), gt)  # unrelated motion
     assert all(abs(noisy.compute()[name].item()) < 0.5 for name in STEP_NAMES)
