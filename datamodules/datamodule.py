@@ -67,6 +67,9 @@ class VideoDataModule(L.LightningDataModule):
         mirror: the train loader mirrors each clip left to right with probability 1/2
             (``transforms.mirror_clip``: images, depth, intrinsics and poses together); the
             configs set it, the default ``False`` reads a dataset as it is.
+        colour_jitter: the train loader's clips also carry ``network_images``, what the encoders
+            see: with probability 1/2 their frames with one random colour change, monodepth2's
+            (``transforms.random_colour_jitter``); the losses compare with ``images``.
         task: sampler of the test loader; val_task: sampler of the val loader.
         pose_clip_length, pose_max_sequences, pose_clips_per_sequence: pose-evaluation windows.
         nvs_gap, nvs_stride: target offset and source step of NVS pairs; nvs_pair_list: a
@@ -99,6 +102,7 @@ class VideoDataModule(L.LightningDataModule):
         interval: int = 5,
         ratio: float = 1.0,
         mirror: bool = False,
+        colour_jitter: bool = False,
         task: str = "train",
         val_task: str = "train",
         pose_clip_length: int = 30,
@@ -254,8 +258,11 @@ class VideoDataModule(L.LightningDataModule):
             hint = self._span_hint(self.tasks[role], sequences)
             raise DataConfigError(f"no {self.tasks[role]} samples for the {role} loader{hint}.\n{self.summary()}")
         skip = role != "test"
-        mirror = role == "train" and hp.mirror
-        return ClipDataset(sequences, clips, self.image_size, hp.resize, hp.depth_size, hp.load_depth, skip, mirror)
+        train = role == "train"
+        return ClipDataset(
+            sequences, clips, self.image_size, hp.resize, hp.depth_size, hp.load_depth, skip,
+            mirror=train and hp.mirror, colour_jitter=train and hp.colour_jitter,
+        )
 
     def _span_hint(self, task: str, sequences: list[Sequence]) -> str:
         """Why no sequence holds a ``task`` sample, when their length is the reason ("" otherwise)."""

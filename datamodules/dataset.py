@@ -10,7 +10,7 @@ from torch.utils.data import Dataset
 from datamodules.clips import Clip
 from datamodules.errors import DataWarning, FrameReadError
 from datamodules.sequence import Sequence
-from datamodules.transforms import DEPTH_SIZES, RESIZE_MODES, crop_box, fit_depth, fit_image, pixel_intrinsics, random_mirror
+from datamodules.transforms import DEPTH_SIZES, RESIZE_MODES, augment, crop_box, fit_depth, fit_image, pixel_intrinsics
 
 DEPTH_ASPECT_TOLERANCE = 0.02  # ScanNet: depth 640x480 for colour 1296x968, 0.4% apart
 
@@ -23,6 +23,8 @@ class ClipDataset(Dataset):
     ``sequence`` str; ``frame_ids`` list[str]; ``source_index`` int; and, when ``load_depth``
     and every frame of the clip has GT depth, ``depth`` (N, 1, h, w) float32 metres (0 =
     invalid) at (H, W) for ``depth_size="working"`` or at the GT file resolution for "native".
+    ``mirror`` and ``colour_jitter`` augment the clips (``transforms.augment``); with
+    ``colour_jitter`` a sample also has ``network_images`` (N, 3, H, W), the frames the encoders see.
 
     A frame that cannot be read (corrupt, truncated or missing image; depth map that is not 16-bit,
     or whose aspect ratio differs from its colour frame's) raises ``FrameReadError`` naming the
@@ -40,6 +42,7 @@ class ClipDataset(Dataset):
         load_depth: bool = True,
         skip_unreadable: bool = False,
         mirror: bool = False,
+        colour_jitter: bool = False,
     ):
         if resize not in RESIZE_MODES:
             raise ValueError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
@@ -53,6 +56,7 @@ class ClipDataset(Dataset):
         self.load_depth = load_depth
         self.skip_unreadable = skip_unreadable
         self.mirror = mirror
+        self.colour_jitter = colour_jitter
 
     def __len__(self) -> int:
         return len(self.clips)
@@ -89,7 +93,7 @@ class ClipDataset(Dataset):
         sizes = [rgb.shape[:2] for rgb in rgbs]
         if self.load_depth and sequence.has_depth[frames].all():
             sample["depth"] = self._depths(sequence, frames, sizes)
-        return random_mirror(sample) if self.mirror else sample
+        return augment(sample, self.mirror, self.colour_jitter)
 
     def _depths(self, sequence: Sequence, frames: list[int], image_sizes: list[tuple[int, int]]):
         """(N, 1, h, w) GT depth of a clip's frames. Each map must have its colour frame's aspect
@@ -140,8 +144,10 @@ def frames_sample(
 def collate_samples(samples: list[dict]) -> dict:
     """Batch sample dicts: tensors gain a leading batch dimension, ``sequence`` and ``frame_ids``
     become lists, ``source_index`` a (B,) int64 tensor. ``depth`` is kept only when every
-    sample has it, stacked to (B, N, 1, h, w), or as a list when resolutions differ."""
-    batch = {key: torch.stack([s[key] for s in samples]) for key in ("images", "K", "c2w", "timestamps")}
+    sample has it, stacked to (B, N, 1, h, w), or as a list when resolutions differ;
+    ``network_images`` (training clips with colour jitter) when every sample has it."""
+    keys = ["images", "K", "c2w", "timestamps"] + (["network_images"] if all("network_images" in s for s in samples) else [])
+    batch = {key: torch.stack([s[key] for s in samples]) for key in keys}
     batch["sequence"] = [s["sequence"] for s in samples]
     batch["frame_ids"] = [s["frame_ids"] for s in samples]
     batch["source_index"] = torch.tensor([s["source_index"] for s in samples], dtype=torch.int64)

@@ -35,7 +35,7 @@ from datamodules.dataset import ClipDataset, collate_samples, frames_sample
 from datamodules.errors import DataWarning, FrameReadError
 from datamodules.image_io import decode_rgb
 from datamodules.sequence import FileSequence
-from datamodules.transforms import RESIZE_MODES, random_mirror
+from datamodules.transforms import RESIZE_MODES, augment
 
 FORMAT = "mononerf-clips-1"
 ROLES = ("train", "val")
@@ -120,7 +120,8 @@ def convert(datamodule, out: str | Path, chunk_bytes: str = "64MB", num_workers:
 # ------------------------------------------------------------------------------- reading
 class ShardClips(StreamingDataset):
     """Clips from ``<shards>/<role>`` as sample dicts (the keys of ``ClipDataset`` without depth);
-    with ``mirror``, each mirrored left to right with probability 1/2 (``transforms.random_mirror``)."""
+    with ``mirror``, each mirrored left to right with probability 1/2, with ``colour_jitter`` its
+    ``network_images`` colour-jittered with probability 1/2 (``transforms.augment``)."""
 
     def __init__(
         self,
@@ -131,6 +132,7 @@ class ShardClips(StreamingDataset):
         seed: int = 0,
         drop_last: bool | None = None,
         mirror: bool = False,
+        colour_jitter: bool = False,
     ):
         if not (Path(input_dir) / "index.json").is_file():
             raise FileNotFoundError(f"{input_dir}: no LitData index.json (convert with `python -m datamodules.convert`)")
@@ -138,6 +140,7 @@ class ShardClips(StreamingDataset):
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.resize = resize
         self.mirror = mirror
+        self.colour_jitter = colour_jitter
 
     def __getitem__(self, index) -> dict:
         record = super().__getitem__(index)
@@ -155,7 +158,7 @@ class ShardClips(StreamingDataset):
             self.image_size,
             self.resize,
         )
-        return random_mirror(sample) if self.mirror else sample
+        return augment(sample, self.mirror, self.colour_jitter)
 
 
 class ShardDataModule(L.LightningDataModule):
@@ -166,6 +169,8 @@ class ShardDataModule(L.LightningDataModule):
         image_size: working (H, W); resize: "squash" or "crop".
         mirror: the train loader mirrors each clip left to right with probability 1/2 (the
             config sets it).
+        colour_jitter: the train loader gives the encoders colour-jittered frames with probability
+            1/2 (``transforms.random_colour_jitter``).
         batch_size: training batch; eval_batch_size: validation batch.
         num_workers: loader workers (each reads its own chunks). seed: shuffle order.
 
@@ -178,6 +183,7 @@ class ShardDataModule(L.LightningDataModule):
         image_size: tuple[int, int] = (256, 256),
         resize: str = "squash",
         mirror: bool = False,
+        colour_jitter: bool = False,
         batch_size: int = 4,
         eval_batch_size: int = 1,
         num_workers: int = 4,
@@ -199,8 +205,11 @@ class ShardDataModule(L.LightningDataModule):
 
     def _loader(self, role: str, batch_size: int, shuffle: bool) -> StreamingDataLoader:
         hp = self.hparams
-        mirror = role == "train" and hp.mirror
-        dataset = ShardClips(self.root / role, hp.image_size, hp.resize, shuffle=shuffle, seed=hp.seed, mirror=mirror)
+        train = role == "train"
+        dataset = ShardClips(
+            self.root / role, hp.image_size, hp.resize, shuffle=shuffle, seed=hp.seed,
+            mirror=train and hp.mirror, colour_jitter=train and hp.colour_jitter,
+        )
         return StreamingDataLoader(
             dataset, batch_size=batch_size, num_workers=hp.num_workers, collate_fn=collate_samples
         )

@@ -20,6 +20,7 @@ clip_length: 3
 interval: 5              # listed frames between clip frames (~0.167 s at 30 fps)
 ratio: 1.0               # seeded fraction of training sequences kept
 mirror: true             # train loader: each clip mirrored left to right with probability 1/2 (README: measured)
+colour_jitter: false     # train loader: the encoders see colour-jittered frames with probability 1/2
 task: train              # test loader samples: train | depth | pose | nvs
 val_task: train
 pose_clip_length: 30

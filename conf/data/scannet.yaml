@@ -16,6 +16,7 @@ clip_length: 3
 interval: 5              # exported frames between clip frames
 ratio: 1.0
 mirror: true             # train loader: each clip mirrored left to right with probability 1/2 (README: measured)
+colour_jitter: false     # train loader: the encoders see colour-jittered frames with probability 1/2
 task: train
 val_task: train
 pose_clip_length: 30

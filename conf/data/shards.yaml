@@ -7,6 +7,7 @@ root: ${paths.data_dir}/shards
 image_size: [256, 256]   # [H, W]
 resize: squash           # squash | crop
 mirror: true             # train loader: each clip mirrored left to right with probability 1/2 (README: measured)
+colour_jitter: false     # train loader: the encoders see colour-jittered frames with probability 1/2
 batch_size: 4
 eval_batch_size: 1
 num_workers: 8

@@ -4,8 +4,9 @@ One data path for training, evaluation and prediction:
 
     batch dict ──► MonoNeRF.forward ──► outputs dict ──► losses / metrics
 
-``forward`` takes a clip (``images`` (B,N,3,H,W), ``K`` (B,N,3,3), ``source_index``) and renders
-every non-source frame from the source MPI with the predicted poses. The helpers
+``forward`` takes a clip (``images`` (B,N,3,H,W), ``K`` (B,N,3,3), ``source_index``; optionally
+``network_images`` (B,N,3,H,W), what the encoders see instead, colour-jittered in training) and
+renders every non-source frame from the source MPI with the predicted poses. The helpers
 ``predict_depth``, ``predict_pose``, ``build_mpi``, ``render`` and ``render_source`` expose
 the same computations to evaluation and prediction.
 """
@@ -68,9 +69,11 @@ class MonoNeRF(nn.Module):
         """(B, D) disparities: stratified per bin in training, bin centres in evaluation."""
         return plane_disparities(batch, self.num_planes, self.min_depth, self.max_depth, self.training, device)
 
-    def encode(self, image: torch.Tensor) -> tuple[dict, list[MPI]]:
-        """Depth-encoder outputs and the MPI at every scale for source images (B,3,H,W)."""
-        enc = self.depth_encoder(image)
+    def encode(self, image: torch.Tensor, seen: torch.Tensor | None = None) -> tuple[dict, list[MPI]]:
+        """Depth-encoder outputs and the MPI at every scale for source images (B,3,H,W); the
+        encoder sees ``seen`` instead where given (colour-jittered ``image``), the source blending
+        takes ``image``'s colours."""
+        enc = self.depth_encoder(image if seen is None else seen)
         mpis = self.mpi_decoder(enc["features"], self.plane_disparities(image.shape[0], image.device))
         if self.source_blending:
             mpis = [blend_source(mpi, resize_like(image, mpi.size)) for mpi in mpis]
@@ -112,16 +115,16 @@ class MonoNeRF(nn.Module):
         and ``T_s2t`` (B,M,4,4), ``pose_vec`` (B,M,6), ``source_index``, ``target_index`` (M,).
         """
         images, K = batch["images"], batch["K"]
+        seen = batch.get("network_images", images)  # what the encoders see (colour-jittered in training)
         B, N = images.shape[:2]
         s = int(batch["source_index"][0]) if torch.is_tensor(batch["source_index"]) else int(batch["source_index"])
         targets = [j for j in range(N) if j != s]
         M = len(targets)
         source, K_s = images[:, s], K[:, s]
 
-        enc, mpis = self.encode(source)
-        tgt_images = images[:, targets].flatten(0, 1)  # (B·M,3,H,W)
+        enc, mpis = self.encode(source, seen[:, s])
         target_first = torch.tensor([j < s for j in targets], device=images.device).repeat(B)
-        T, vec = self.pose_encoder(source.repeat_interleave(M, 0), tgt_images, target_first)
+        T, vec = self.pose_encoder(seen[:, s].repeat_interleave(M, 0), seen[:, targets].flatten(0, 1), target_first)
 
         out = {"mono_disp": enc["disp"], "mono_depth": enc["depth"], "source": [], "target": []}
         K_t = K[:, targets].flatten(0, 1)

@@ -91,6 +91,24 @@ def test_mirror_flips_about_half_the_training_clips_and_no_val_clip(tiny_re10k):
     assert not val.mirror and all(float(v["c2w"][1, 0, 3] - v["c2w"][0, 0, 3]) == 0.5 for v in val)
 
 
+def test_colour_jitter_gives_about_half_the_training_clips_other_network_images(tiny_re10k):
+    """The jittered frames go to ``network_images``; ``images`` (what the losses compare with) and
+    the val clips stay as read."""
+    dm, plain = make(tiny_re10k, colour_jitter=True), make(tiny_re10k)
+    dm.setup("fit")
+    plain.setup("fit")
+    train, reference = dm.datasets["train"], plain.datasets["train"]
+    torch.manual_seed(0)
+    changed = 0
+    for i in range(100):
+        sample, original = train[i % len(train)], reference[i % len(train)]
+        assert torch.equal(sample["images"], original["images"])
+        changed += not torch.equal(sample["network_images"], sample["images"])
+    assert 35 <= changed <= 65
+    assert "network_images" in next(iter(dm.train_dataloader()))
+    assert all("network_images" not in v for v in dm.datasets["val"])
+
+
 def test_ratio_keeps_seeded_training_sequences(tiny_re10k):
     dm = make(tiny_re10k, ratio=0.34)
     dm.setup("fit")

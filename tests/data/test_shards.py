@@ -44,19 +44,20 @@ def test_shards_hold_the_same_clips_as_the_folders(shards, synthetic_root, role)
     assert meta["clips"]["interval"] == 5 and meta["chunks"]["train"] > 1  # several chunks to split between workers
 
 
-def test_mirror_applies_to_the_train_shards_only(shards):
-    dm = ShardDataModule(str(shards), image_size=SIZE, mirror=True, num_workers=0)
+def test_mirror_and_colour_jitter_apply_to_the_train_shards_only(shards):
+    dm = ShardDataModule(str(shards), image_size=SIZE, mirror=True, colour_jitter=True, num_workers=0)
     train, val = dm.train_dataloader().dataset, dm.val_dataloader().dataset
-    assert train.mirror and not val.mirror
+    assert train.mirror and train.colour_jitter and not (val.mirror or val.colour_jitter)
     plain = {key(s): s for s in ShardClips(shards / "train", SIZE)}
     torch.manual_seed(0)
-    flipped = 0
+    flipped = jittered = 0
     for sample in (train[i] for i in range(len(train))):
         original = plain[key(sample)]
         same = torch.equal(sample["images"], original["images"])
         assert same or torch.equal(sample["images"], original["images"].flip(-1))
         flipped += not same
-    assert 0 < flipped < len(train)
+        jittered += not torch.equal(sample["network_images"], sample["images"])
+    assert 0 < flipped < len(train) and 0 < jittered < len(train)
 
 
 def batch_keys(batch) -> list:

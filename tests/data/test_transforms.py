@@ -5,7 +5,7 @@ import pytest
 import torch
 from kornia.geometry.camera import project_points, unproject_points
 
-from datamodules.transforms import crop_box, fit_depth, fit_image, mirror_clip, pixel_intrinsics
+from datamodules.transforms import crop_box, fit_depth, fit_image, jitter_colours, mirror_clip, pixel_intrinsics
 from mononerf.geometry.poses import relative_pose
 
 
@@ -103,3 +103,17 @@ def test_the_reprojection_loss_of_a_mirrored_clip_is_unchanged(clip_batch):
         loss, _ = reprojection(images[:, 1], images[:, [0, 2]], depth[:, 1], T_s2t, K[:, 1])
         losses.append(loss)
     torch.testing.assert_close(losses[1], losses[0], atol=2e-5, rtol=0)
+
+
+def test_colour_jitter_is_torchvision_colour_jitter_in_its_order():
+    """``jitter_colours`` (kornia) equals torchvision's brightness, contrast, saturation and hue
+    adjustments applied in that order, hue in turns; unit factors leave the frames as they are."""
+    import torchvision.transforms.functional as TF
+
+    frames = torch.rand(3, 3, 20, 24, generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(jitter_colours(frames, torch.tensor([1.0, 1.0, 1.0, 0.0])), frames, atol=1e-5, rtol=0)
+    factors = torch.tensor([1.15, 0.85, 1.2, -0.07])
+    expected = TF.adjust_hue(
+        TF.adjust_saturation(TF.adjust_contrast(TF.adjust_brightness(frames, 1.15), 0.85), 1.2), -0.07
+    )
+    torch.testing.assert_close(jitter_colours(frames, factors), expected, atol=2e-3, rtol=0)

@@ -157,3 +157,20 @@ def test_one_clip_can_be_overfit(clip_batch):
     psnr = lambda a: float(-10 * torch.log10(((a - truth) ** 2).mean()))
     assert float(terms["l1"]) < first / 3
     assert psnr(out["target"][0]["rgb"]) > psnr(copy) + 1.0
+
+
+def test_the_encoders_see_network_images_and_the_losses_the_images(clip_batch):
+    """With ``network_images`` (colour-jittered frames), the depth and pose encoders run on them,
+    while the source blending and the losses keep the batch's ``images``."""
+    module = small_module()
+    module.model.eval()
+    other = clip_batch["images"].flip(-1)
+    with torch.no_grad():
+        seen = module.model({**clip_batch, "network_images": other})
+        plain = module.model({**clip_batch, "images": other})
+        own = module.model(clip_batch)
+    torch.testing.assert_close(seen["mono_disp"][0], plain["mono_disp"][0])
+    torch.testing.assert_close(seen["T_s2t"], plain["T_s2t"])
+    assert not torch.allclose(seen["mono_disp"][0], own["mono_disp"][0])
+    blended = [out["source"][0]["rgb"] for out in (seen, plain, own)]
+    assert not torch.allclose(blended[0], blended[1], atol=1e-3)  # the source colours are the images'
