@@ -1,4 +1,5 @@
-"""Bringing frames, intrinsics and depth maps to the working resolution.
+"""Bringing frames, intrinsics and depth maps to the working resolution; the training clips'
+augmentations (``augment``: mirroring, colour jitter).
 
 ``resize="squash"`` resizes the full frame to (H, W); ``resize="crop"`` first centre-crops it to
 the aspect ratio W/H, then resizes. Intrinsics follow docs/conventions.md: pixel centres at
