@@ -69,7 +69,7 @@ class VideoDataModule(L.LightningDataModule):
             configs set it, the default ``False`` reads a dataset as it is.
         colour_jitter: the train loader's clips also carry ``network_images``, what the encoders
             see: with probability 1/2 their frames with one random colour change, monodepth2's
-            (``transforms.random_colour_jitter``); the losses compare with ``images``.
+            (``transforms.COLOUR_JITTER``); the losses compare with ``images``.
         task: sampler of the test loader; val_task: sampler of the val loader.
         pose_clip_length, pose_max_sequences, pose_clips_per_sequence: pose-evaluation windows.
         nvs_gap, nvs_stride: target offset and source step of NVS pairs; nvs_pair_list: a

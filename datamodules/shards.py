@@ -170,7 +170,7 @@ class ShardDataModule(L.LightningDataModule):
         mirror: the train loader mirrors each clip left to right with probability 1/2 (the
             config sets it).
         colour_jitter: the train loader gives the encoders colour-jittered frames with probability
-            1/2 (``transforms.random_colour_jitter``).
+            1/2 (``transforms.COLOUR_JITTER``).
         batch_size: training batch; eval_batch_size: validation batch.
         num_workers: loader workers (each reads its own chunks). seed: shuffle order.
 

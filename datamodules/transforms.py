@@ -7,12 +7,10 @@ integer coordinates, a crop subtracts its offset from (cx, cy), a resize by (sx,
 row 0 of K by sx and row 1 by sy.
 """
 
-import math
-
 import cv2
-import kornia.enhance as enhance
 import numpy as np
 import torch
+from kornia.augmentation import ColorJitter
 
 RESIZE_MODES = ("squash", "crop")
 DEPTH_SIZES = ("working", "native")
@@ -102,31 +100,17 @@ def random_mirror(sample: dict) -> dict:
     return mirror_clip(sample) if bool(torch.rand(()) < 0.5) else sample
 
 
-COLOUR_JITTER = 0.2, 0.2, 0.2, 0.1  # brightness, contrast, saturation (± factor), hue (± turn): monodepth2's
-
-
-def jitter_colours(images: torch.Tensor, factors: torch.Tensor) -> torch.Tensor:
-    """(N, 3, H, W) frames in [0, 1] with one colour change for all of them: brightness, contrast
-    and saturation scaled by ``factors[:3]`` (1 = unchanged; contrast and saturation about each
-    frame's mean grey and its grey level, as torchvision's ``ColorJitter``), then the hue turned
-    by ``factors[3]`` of a full turn, in that order (kornia.enhance)."""
-    out = enhance.adjust_brightness_accumulative(images, float(factors[0]))
-    out = enhance.adjust_contrast_with_mean_subtraction(out, float(factors[1]))
-    out = enhance.adjust_saturation_with_gray_subtraction(out, float(factors[2]))
-    return enhance.adjust_hue(out, float(factors[3]) * 2 * math.pi)
+# monodepth2's colour augmentation, one draw per clip (same_on_batch over its frames): with
+# probability 1/2, brightness, contrast and saturation factors in [0.8, 1.2], then the hue turned by up
+# to ±0.1 of a turn, in that order, with torchvision's formulas
+COLOUR_JITTER = ColorJitter(0.2, 0.2, 0.2, 0.1, p=0.5, same_on_batch=True, order=(0, 1, 2, 3))
 
 
 def random_colour_jitter(sample: dict) -> dict:
-    """``sample`` with ``network_images``, the frames the encoders see: with probability 1/2
-    ``jitter_colours`` of its images with factors drawn uniformly within ``COLOUR_JITTER``
-    (torch's generator), else the images themselves. The losses compare renders with ``images``,
-    which stay as they are (monodepth2's augmentation)."""
-    images = sample["images"]
-    if bool(torch.rand(()) < 0.5):
-        spread = torch.tensor(COLOUR_JITTER)
-        factors = (torch.rand(4) * 2 - 1) * spread + torch.tensor([1.0, 1.0, 1.0, 0.0])
-        images = jitter_colours(images, factors)
-    return {**sample, "network_images": images}
+    """``sample`` with ``network_images``, the frames the encoders see: ``COLOUR_JITTER`` of its
+    images (torch's generator). The losses compare renders with ``images``, which stay as they are
+    (monodepth2's augmentation)."""
+    return {**sample, "network_images": COLOUR_JITTER(sample["images"])}
 
 
 def augment(sample: dict, mirror: bool, colour_jitter: bool) -> dict:

@@ -5,7 +5,7 @@ import pytest
 import torch
 from kornia.geometry.camera import project_points, unproject_points
 
-from datamodules.transforms import crop_box, fit_depth, fit_image, jitter_colours, mirror_clip, pixel_intrinsics
+from datamodules.transforms import COLOUR_JITTER, crop_box, fit_depth, fit_image, mirror_clip, pixel_intrinsics
 from mononerf.geometry.poses import relative_pose
 
 
@@ -106,14 +106,22 @@ def test_the_reprojection_loss_of_a_mirrored_clip_is_unchanged(clip_batch):
 
 
 def test_colour_jitter_is_torchvision_colour_jitter_in_its_order():
-    """``jitter_colours`` (kornia) equals torchvision's brightness, contrast, saturation and hue
-    adjustments applied in that order, hue in turns; unit factors leave the frames as they are."""
+    """``COLOUR_JITTER`` (kornia) equals torchvision's brightness, contrast, saturation and hue
+    adjustments applied in that order, hue in turns, with one draw for all frames of a clip; unit
+    factors leave the frames as they are."""
     import torchvision.transforms.functional as TF
 
     frames = torch.rand(3, 3, 20, 24, generator=torch.Generator().manual_seed(0))
-    torch.testing.assert_close(jitter_colours(frames, torch.tensor([1.0, 1.0, 1.0, 0.0])), frames, atol=1e-5, rtol=0)
-    factors = torch.tensor([1.15, 0.85, 1.2, -0.07])
+    params = COLOUR_JITTER.forward_parameters(frames.shape)
+    params["batch_prob"] = torch.ones(3)
+    for name in ("brightness", "contrast", "saturation"):
+        assert torch.all(params[f"{name}_factor"] == params[f"{name}_factor"][0])  # one draw per clip
+        params[f"{name}_factor"] = torch.ones(3)
+    params["hue_factor"] = torch.zeros(3)
+    torch.testing.assert_close(COLOUR_JITTER(frames, params=params), frames, atol=1e-5, rtol=0)
+    factors = {"brightness_factor": 1.15, "contrast_factor": 0.85, "saturation_factor": 1.2, "hue_factor": -0.07}
+    params.update({name: torch.full((3,), value) for name, value in factors.items()})
     expected = TF.adjust_hue(
         TF.adjust_saturation(TF.adjust_contrast(TF.adjust_brightness(frames, 1.15), 0.85), 1.2), -0.07
     )
-    torch.testing.assert_close(jitter_colours(frames, factors), expected, atol=2e-3, rtol=0)
+    torch.testing.assert_close(COLOUR_JITTER(frames, params=params), expected, atol=2e-3, rtol=0)
