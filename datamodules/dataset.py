@@ -146,7 +146,9 @@ def collate_samples(samples: list[dict]) -> dict:
     become lists, ``source_index`` a (B,) int64 tensor. ``depth`` is kept only when every
     sample has it, stacked to (B, N, 1, h, w), or as a list when resolutions differ;
     ``network_images`` (training clips with colour jitter) when every sample has it."""
-    keys = ["images", "K", "c2w", "timestamps"] + (["network_images"] if all("network_images" in s for s in samples) else [])
+    keys = ["images", "K", "c2w", "timestamps"]
+    if all("network_images" in s for s in samples):
+        keys.append("network_images")
     batch = {key: torch.stack([s[key] for s in samples]) for key in keys}
     batch["sequence"] = [s["sequence"] for s in samples]
     batch["frame_ids"] = [s["frame_ids"] for s in samples]
