@@ -465,25 +465,25 @@ def bench_inference(cfg: DictConfig, bc: BenchConfig, args, device: torch.device
 
 
 # -- renderer --------------------------------------------------------------------------------------
-def copy_bandwidth(device: torch.device, megabytes: int = 256, repeats: int = 5) -> float:
-    """Bytes/s of a large tensor copy (each byte read once and written once)."""
+def copy_of(device: torch.device, megabytes: int = 256):
+    """A large tensor copy (each byte read once and written once) and the bytes it moves."""
     source = torch.rand(megabytes * 2**18, device=device)
     target = torch.empty_like(source)
-    seconds = statistics.median(timed(lambda: target.copy_(source), repeats, 1, device))
-    return 2 * source.numel() * source.element_size() / seconds
+    return (lambda: target.copy_(source)), 2 * source.numel() * source.element_size()
 
 
 def bench_renderer(bc: BenchConfig, args, device: torch.device) -> dict:
     """Warp + composite forward and backward (``render_target``) of a random MPI against the
     memory-bandwidth bound: reading the planes (RGB + σ, fp32) and writing the warped planes
     forward, reading their gradient and writing the planes' gradient backward (4 passes over
-    ``B·D·4·H·W`` floats) at the measured copy bandwidth. Times the default path (the fused kernel
-    on the CPU) and the PyTorch path (``grid_sample`` + ``composite_separable``), and the default
-    path's forward alone (no autograd). Each backward writes fresh plane gradients
-    (``torch.autograd.grad``), as in training, where the planes are not leaves that accumulate.
-    The pose is fixed, as in default training (``model.render_pose_grad=false``: the fused kernel
-    then computes the planes' gradients only); ``fwd_bwd_ms_pose_grad`` times the default path with
-    the pose's gradient too."""
+    ``B·D·4·H·W`` floats) at the copy bandwidth. The copy is timed in turns with the default path's
+    steps, so that the ratio compares the two in the same phases of the machine. Times the default
+    path (the fused kernel on the CPU) and the PyTorch path (``grid_sample`` +
+    ``composite_separable``), and the default path's forward alone (no autograd). Each backward
+    writes fresh plane gradients (``torch.autograd.grad``), as in training, where the planes are
+    not leaves that accumulate. The pose is fixed, as in default training
+    (``model.render_pose_grad=false``: the fused kernel then computes the planes' gradients only);
+    ``fwd_bwd_ms_pose_grad`` times the default path with the pose's gradient too."""
     torch.manual_seed(0)
     B, D, H, W = bc.batch, bc.planes, bc.height, bc.width
     rgb = torch.rand(B, D, 3, H, W, device=device, requires_grad=True)
@@ -507,10 +507,16 @@ def bench_renderer(bc: BenchConfig, args, device: torch.device) -> dict:
             render(True)
 
     repeats = max(args.steps, 3)
-    seconds, pytorch_seconds = (statistics.median(timed(lambda: step(f), repeats, 1, device)) for f in (True, False))
+    copy, copy_bytes = copy_of(device)
+    step(True)
+    step_times, copy_times = [], []
+    for _ in range(repeats):  # in turns; each copy after an untimed one, which writes back what the step left in the caches
+        step_times += timed(lambda: step(True), 1, 0, device)
+        copy_times += timed(copy, 1, 1, device)
+    seconds, bandwidth = statistics.median(step_times), copy_bytes / statistics.median(copy_times)
+    pytorch_seconds = statistics.median(timed(lambda: step(False), repeats, 1, device))
     pose_grad_seconds = statistics.median(timed(lambda: step(True, T_trained), repeats, 1, device))
     forward_seconds = statistics.median(timed(forward, repeats, 1, device))
-    bandwidth = copy_bandwidth(device)
     plane_bytes = (rgb.numel() + sigma.numel()) * rgb.element_size()
     bound = 4 * plane_bytes / bandwidth
     return {
