@@ -508,9 +508,9 @@ def bench_renderer(bc: BenchConfig, args, device: torch.device) -> dict:
 
     repeats = max(args.steps, 3)
     copy, copy_bytes = copy_of(device)
-    step(True)
+    step(True)  # warm-up
     step_times, copy_times = [], []
-    for _ in range(repeats):  # in turns; each copy after an untimed one, which writes back what the step left in the caches
+    for _ in range(repeats):  # in turns; each copy after an untimed one, so that none starts on the step's dirty caches
         step_times += timed(lambda: step(True), 1, 0, device)
         copy_times += timed(copy, 1, 1, device)
     seconds, bandwidth = statistics.median(step_times), copy_bytes / statistics.median(copy_times)
