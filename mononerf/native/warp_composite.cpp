@@ -18,7 +18,8 @@
 // lie in one 32-pixel window of two or three rows (neighbouring target pixels sample neighbouring
 // source pixels): they are read with two loads per row and picked with permutes; otherwise each
 // pair of horizontal neighbours is one element of a 64-bit gather. AVX2 does the same for 8 lanes
-// in a 16-pixel window. Without either, the taps are lane loops.
+// in a 16-pixel window. Without either, the taps are lane loops. Which of these reads a vector's
+// taps is decided once per vector and plane for its 4 channels (Path, Taps::on_path).
 //
 // The forward pass also reads planes stored pixel-major, (B, D, H, W, 4) RGBσ per pixel
 // (``forward_pixel_major``, for an MPI rendered into many views): both horizontal neighbours of a tap
@@ -113,6 +114,10 @@ inline void gather_pair(const double* base, Simd<double>::I index, Simd<double>:
   }
 }
 
+// How a vector's taps are read (place_window): gathered, plain loads, or picked from a window of 2
+// or 3 rows by permutes.
+enum class Path { gather, consecutive, window, window3 };
+
 // Bilinear taps of one plane for a vector of target pixels, as grid_sample computes them (bilinear,
 // border padding, align_corners=False). A tap on the last row / column is taken as weight 1 on it
 // from the one before (x0 = W − 2, wx = 1), so the four neighbours are always o, o + 1, o + W,
@@ -131,7 +136,7 @@ struct Taps {
   // x_w … x_w+2L−1 of rows y_w … y_w+2, so two loads per row and a permute replace each gather.
   // Where the lanes' upper-left neighbours are consecutive pixels of one row (o00[l] = o00[0] + l:
   // a shift of the target row, the usual case of a small camera motion), the taps are plain loads.
-  bool consecutive = false, windowed = false, three_rows = false;
+  Path path = Path::gather;
   I column, lower;  // x0 − x_w; y0 − y_w (0 or 1)
   int32_t window;   // offset of (x_w, y_w)
 
@@ -164,13 +169,15 @@ struct Taps {
       constexpr int L = Simd<float>::L, span = 2 * L;  // window columns: 32 with AVX-512, 16 with AVX2
       I step;
       for (int l = 0; l < L; ++l) step[l] = l;
-      consecutive = !any_lane(o00 - step - o00[0]);  // no row wrap: o00 + 1 is on the row (x0 ≤ W − 2)
-      if (consecutive || W < span) return;
+      if (!any_lane(o00 - step - o00[0])) {  // no row wrap: o00 + 1 is on the row (x0 ≤ W − 2)
+        path = Path::consecutive;
+        return;
+      }
+      if (W < span) return;
       const int32_t xw = std::min({x0[0], x0[L - 1], W - span}), yw = std::min(y0[0], y0[L - 1]);
       column = x0 - xw;
       lower = y0 - yw;
-      windowed = inside_window(column, lower, span - 2);
-      three_rows = any_lane(lower);
+      if (inside_window(column, lower, span - 2)) path = any_lane(lower) ? Path::window3 : Path::window;
       window = yw * W + xw;
     }
 #endif
@@ -208,7 +215,8 @@ struct Taps {
   // The four neighbours of each lane's tap in one channel plane. The tasks walk every channel
   // plane of every plane at once (hundreds of streams, too many for the hardware prefetcher), so
   // the three rows a vector can touch are prefetched 96 pixels (6 or 12 vectors) ahead; a prefetch
-  // never faults, also past the end of the plane.
+  // never faults, also past the end of the plane. `p` is the taps' path (on_path).
+  template <Path p>
   inline void neighbours(const scalar_t* plane, V& a00, V& a01, V& a10, V& a11) const {
 #if defined(__AVX2__)
     const char* ahead = reinterpret_cast<const char*>(plane) + sizeof(scalar_t) * (int64_t(o00[0]) + 96);
@@ -216,7 +224,7 @@ struct Taps {
     _mm_prefetch(ahead + sizeof(scalar_t) * W, _MM_HINT_T0);
     _mm_prefetch(ahead + 2 * sizeof(scalar_t) * W, _MM_HINT_T0);
     if constexpr (std::is_same_v<scalar_t, float>) {
-      if (consecutive) {
+      if constexpr (p == Path::consecutive) {
         const float *top = plane + o00[0], *bottom = plane + o10[0];
         std::memcpy(&a00, top, sizeof a00);
         std::memcpy(&a01, top + 1, sizeof a01);
@@ -224,8 +232,8 @@ struct Taps {
         std::memcpy(&a11, bottom + 1, sizeof a11);
         return;
       }
-      if (windowed) {
-        window_neighbours(plane, a00, a01, a10, a11);
+      if constexpr (p == Path::window || p == Path::window3) {
+        window_neighbours<p == Path::window3>(plane, a00, a01, a10, a11);
         return;
       }
     }
@@ -235,6 +243,7 @@ struct Taps {
   }
 
 #if defined(__AVX512F__)
+  template <bool three_rows>
   inline void window_neighbours(const float* plane, V& a00, V& a01, V& a10, V& a11) const {
     __m512i left, lane_rows;
     std::memcpy(&left, &column, sizeof left);
@@ -245,7 +254,7 @@ struct Taps {
     const __m512 r1a = _mm512_loadu_ps(row + W), r1b = _mm512_loadu_ps(row + W + 16);
     __m512 t0 = _mm512_permutex2var_ps(r0a, left, r0b), t1 = _mm512_permutex2var_ps(r0a, right, r0b);
     __m512 b0 = _mm512_permutex2var_ps(r1a, left, r1b), b1 = _mm512_permutex2var_ps(r1a, right, r1b);
-    if (three_rows) {  // lanes one row down take rows 1 and 2 of the window
+    if constexpr (three_rows) {  // lanes one row down take rows 1 and 2 of the window
       const __mmask16 down = _mm512_test_epi32_mask(lane_rows, lane_rows);
       const __m512 r2a = _mm512_loadu_ps(row + 2 * W), r2b = _mm512_loadu_ps(row + 2 * W + 16);
       t0 = _mm512_mask_mov_ps(t0, down, b0);
@@ -264,6 +273,7 @@ struct Taps {
     return _mm256_blendv_ps(_mm256_permutevar8x32_ps(a, index), _mm256_permutevar8x32_ps(b, index),
                             _mm256_castsi256_ps(_mm256_slli_epi32(index, 28)));
   }
+  template <bool three_rows>
   inline void window_neighbours(const float* plane, V& a00, V& a01, V& a10, V& a11) const {
     __m256i left, lane_rows;
     std::memcpy(&left, &column, sizeof left);
@@ -273,7 +283,7 @@ struct Taps {
     const __m256 r0a = _mm256_loadu_ps(row), r0b = _mm256_loadu_ps(row + 8);
     const __m256 r1a = _mm256_loadu_ps(row + W), r1b = _mm256_loadu_ps(row + W + 8);
     __m256 t0 = pick(r0a, r0b, left), t1 = pick(r0a, r0b, right), b0 = pick(r1a, r1b, left), b1 = pick(r1a, r1b, right);
-    if (three_rows) {  // lanes one row down take rows 1 and 2 of the window
+    if constexpr (three_rows) {  // lanes one row down take rows 1 and 2 of the window
       const __m256 down = _mm256_castsi256_ps(_mm256_cmpgt_epi32(lane_rows, _mm256_setzero_si256()));
       const __m256 r2a = _mm256_loadu_ps(row + 2 * W), r2b = _mm256_loadu_ps(row + 2 * W + 8);
       t0 = _mm256_blendv_ps(t0, b0, down);
@@ -333,19 +343,34 @@ struct Taps {
     }
   }
 
+  // f(path) with the taps' path as a compile-time constant (std::integral_constant): the 4
+  // channels sampled through the same taps then branch on it once, not once each (which made the
+  // forward about a fifth slower, docs/benchmarks.md).
+  template <typename F>
+  inline void on_path(F&& f) const {
+    switch (path) {
+      case Path::consecutive: return f(std::integral_constant<Path, Path::consecutive>());
+      case Path::window: return f(std::integral_constant<Path, Path::window>());
+      case Path::window3: return f(std::integral_constant<Path, Path::window3>());
+      case Path::gather: return f(std::integral_constant<Path, Path::gather>());
+    }
+  }
+
   // Value and its derivatives with respect to the grid coordinates.
+  template <Path p>
   inline void sample(const scalar_t* plane, V& value, V& dx, V& dy) const {
     V a00, a01, a10, a11;
-    neighbours(plane, a00, a01, a10, a11);
+    neighbours<p>(plane, a00, a01, a10, a11);
     const V top = a00 + wx * (a01 - a00), bottom = a10 + wx * (a11 - a10);
     value = top + wy * (bottom - top);
     dx = mx * ((1 - wy) * (a01 - a00) + wy * (a11 - a10));
     dy = my * (bottom - top);
   }
 
+  template <Path p>
   inline V value(const scalar_t* plane) const {  // the unused derivatives are compiled away
     V v, dx, dy;
-    sample(plane, v, dx, dy);
+    sample<p>(plane, v, dx, dy);
     return v;
   }
 };
@@ -647,8 +672,11 @@ void forward_kernel(const Sizes& s, const Inputs<scalar_t>& in, scalar_t* rgb, s
           if constexpr (pixel_major) {
             taps.pixel_major_values(px.pixel_major_plane(j), c);
           } else {  // σ first: its transmittance is on the critical path
-            c[3] = taps.value(px.channel(j, 3));
-            for (int ch = 0; ch < 3; ++ch) c[ch] = taps.value(px.channel(j, ch));
+            taps.on_path([&](auto path) {
+              constexpr Path p = decltype(path)::value;
+              c[3] = taps.template value<p>(px.channel(j, 3));
+              for (int ch = 0; ch < 3; ++ch) c[ch] = taps.template value<p>(px.channel(j, ch));
+            });
           }
           q.planes_inside += taps.inside;
           q.log_t -= c[3] * px.delta(j);
@@ -781,7 +809,12 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
           V *T = &T_tile[k * (D + 1)], *T_grad = &T_grad_tile[k * (D + 1)], *c = &c_tile[k * 4 * D];
           if constexpr (geometry) {  // the samples' grid derivatives need the taps: sample again
             const Taps<scalar_t> taps = px.sampling_taps(j);
-            for (int ch = 0; ch < 4; ++ch) taps.sample(px.channel(j, ch), c[4 * j + ch], cx_tile[k * G + 4 * j + ch], cy_tile[k * G + 4 * j + ch]);
+            taps.on_path([&](auto path) {
+              for (int ch = 0; ch < 4; ++ch) {
+                taps.template sample<decltype(path)::value>(px.channel(j, ch), c[4 * j + ch], cx_tile[k * G + 4 * j + ch],
+                                                            cy_tile[k * G + 4 * j + ch]);
+              }
+            });
             log_t[k] -= c[4 * j + 3] * px.delta(j);
             T[j + 1] = px.transmittance(log_t[k]);
             T_grad[j + 1] = log_t[k] < in.log_t_min ? V{} : T[j + 1];
