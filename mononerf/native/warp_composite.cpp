@@ -5,12 +5,13 @@
 // log space), done for a tile of vectors of target pixels at a time, plane by plane, so the warped
 // planes are never stored whole. For training, the forward pass keeps each sample's colour and the
 // transmittance behind it (4 values per sample, written past the caches: the same amount as the
-// warped planes); the backward pass reads them back (or, where the geometry's gradients are wanted,
-// samples the planes again, since those need the taps' differences), runs the compositing gradient
-// back to front, keeping per sample only its weight and the gradient of its σ (the RGB gradients are
-// the weight times the pixel's), and then scatters the sample gradients into the planes one plane
-// per task (no two tasks write the same plane, so no atomics). The gradients of the grid and of the
-// per-ray and per-plane factors (the geometry) are computed only on request.
+// warped planes); the backward pass reads them back a vector of target pixels at a time (or, where
+// the geometry's gradients are wanted, samples the planes again for a tile of vectors, since those
+// need the taps' differences), runs the compositing gradient back to front, keeping per sample only
+// its weight and the gradient of its σ (the RGB gradients are the weight times the pixel's), and
+// then scatters the sample gradients into the planes one plane per task (no two tasks write the
+// same plane, so no atomics). The gradients of the grid and of the per-ray and per-plane factors
+// (the geometry) are computed only on request.
 //
 // Pixels are processed in SIMD vectors (GCC/Clang vector extensions) of the target's register
 // width: 64 bytes (16 floats or 8 doubles) with AVX-512, 32 bytes otherwise (wider vectors than the
@@ -604,8 +605,8 @@ struct Pixels {
 // then read for a run of vectors instead of 1 (the 256 streams of 64 planes are more than the
 // caches and prefetchers follow well). At 256², 64 planes, batch 4, forward: 61.8 ms with 1 vector
 // and 43.1 ms with 4 on the AVX-512 Zen 4 CPU; 74 ms with 4 and 59 ms with 32 on the AVX2 Zen 3.
-// The backward keeps 4 values per sample of its tile (T, dT, the samples): with 32 vectors they
-// outgrow the L2 cache, and its first pass took 41 ms instead of 22 reading the kept samples.
+// The backward that samples again (for the geometry's gradients) keeps 6 values per sample of its
+// tile (T, dT, the samples) and 8 grid derivatives: with 32 vectors they outgrow the L2 cache.
 constexpr int64_t kForwardTile = 32, kBackwardTile = 4;
 template <int64_t kTile>
 inline int64_t tiles_per_image(const Sizes& s) { return (s.vectors + kTile - 1) / kTile; }
@@ -778,26 +779,102 @@ struct Grads {
   const scalar_t* kept;  // the forward's samples (kept_offset); null with geometry, which samples again
 };
 
-// Gradients of sum(g_rgb * rgb) + sum(g_depth * depth) + sum(g_opacity * opacity). With
+// The compositing gradient of one vector of target pixels, plane by plane far to near. With
 // e_i = g_rgb · c_i + numer_i · dL/d(Σ w numer) and G = dL/dopacity: dL/dT_i = e_i − e_{i−1},
-// dL/dT_D = −e_{D−1} − G, and dL/dτ_j = −Σ_{i>j} dL/dT_i · dT_i/dlogT_i, accumulated far to near.
-// Without `geometry` only the planes' gradients are computed (the grid derivatives of the samples,
-// the per-pixel and the per-plane gradients are skipped, and their outputs are not written).
-template <typename scalar_t, bool geometry>
-void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<scalar_t>& gr) {
+// dL/dT_D = −e_{D−1} − G, and dL/dτ_j = −Σ_{i>j} dL/dT_i · dT_i/dlogT_i.
+template <typename scalar_t>
+struct CompositingGradient {
+  typedef typename Simd<scalar_t>::V V;
+  V gr_r, gr_g, gr_b, g_depth, depth, g_wn, g_op, suffix{}, e_next{};
+
+  // T_D the transmittance behind the farthest plane, weighted_numer Σ w numer of the vector.
+  CompositingGradient(const Sizes& s, const Inputs<scalar_t>& in, const Grads<scalar_t>& gr, int64_t b, int64_t p0, V denom, V T_D,
+                      V weighted_numer) {
+    const int64_t HW = s.HW;
+    gr_r = lanes(gr.rgb + b * 3 * HW, p0, HW);
+    gr_g = lanes(gr.rgb + (b * 3 + 1) * HW, p0, HW);
+    gr_b = lanes(gr.rgb + (b * 3 + 2) * HW, p0, HW);
+    g_depth = lanes(gr.depth + b * HW, p0, HW);
+    const V op = 1 - T_D, op_c = op < in.eps ? splat<V>(in.eps) : op;
+    depth = weighted_numer / denom / op_c;
+    g_wn = g_depth / (denom * op_c);  // dL/d(Σ w numer)
+    g_op = lanes(gr.opacity + b * HW, p0, HW) + (op > in.eps ? -g_depth * depth / op_c : V{});
+  }
+
+  // dL/dτ_j of plane j (called for j = D − 1 … 0) from its R, G, B samples c and dT_{j+1}/dlogT
+  // (T_{j+1}, 0 where the log-transmittance is clamped).
+  V tau(bool last, const V* c, scalar_t numer, V T_grad) {
+    const V e = gr_r * c[0] + gr_g * c[1] + gr_b * c[2] + g_wn * numer;
+    suffix += T_grad * (last ? -e - g_op : e_next - e);  // += dL/dT_{j+1} · dT_{j+1}/dlogT
+    e_next = e;
+    return -suffix;
+  }
+};
+
+// 1. Without the geometry's gradients (training's default), one vector of target pixels per task:
+// the transmittances near to far for Σ w numer (read from what the forward kept, summed as the
+// forward did), then the compositing gradient far to near, into gr.samples. A vector's kept samples
+// are 16 KB in a row at 64 planes; the next vector's are prefetched a plane at a time (without it,
+// this pass took about half as long again on the Zen 5 CPU, docs/benchmarks.md).
+template <typename scalar_t>
+void compositing_gradient_from_kept(const Sizes& s, const Inputs<scalar_t>& in, const Grads<scalar_t>& gr) {
+  typedef typename Simd<scalar_t>::V V;
+  constexpr int L = Simd<scalar_t>::L;
+  const int64_t D = s.D, HW = s.HW;
+  at::parallel_for(0, s.B * s.vectors, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t task = begin; task < end; ++task) {
+      const int64_t b = task / s.vectors, vector = task % s.vectors, p0 = vector * L;
+      const scalar_t* kept = gr.kept + kept_offset<scalar_t>(s, b, vector, 0);
+      const auto behind = [&](int64_t j) {  // T_{j+1}, negated where clamped
+        V t;
+        std::memcpy(&t, kept + (4 * j + 3) * L, sizeof t);
+        return t;
+      };
+      const auto magnitude = [](V t) { return t < 0 ? -t : t; };
+      V weighted_numer{}, T = splat<V>(1);
+      for (int64_t j = 0; j < D; ++j) {
+        const V T_next = magnitude(behind(j));
+        weighted_numer += (T - T_next) * in.numer[b * D + j];
+        T = T_next;
+      }
+      const V scale = lanes(in.scale + b * HW, p0, HW);
+      CompositingGradient<scalar_t> grad(s, in, gr, b, p0, lanes(in.denom + b * HW, p0, HW), T, weighted_numer);
+      for (int64_t j = D - 1; j >= 0; --j) {
+        const scalar_t* block = kept + 4 * j * L;
+#if defined(__AVX2__)
+        for (int64_t line = 0; line < int64_t(4 * L * sizeof(scalar_t)); line += 64) {
+          _mm_prefetch(reinterpret_cast<const char*>(block + 4 * L * D) + line, _MM_HINT_T0);  // never faults
+        }
+#endif
+        V c[3];
+        std::memcpy(c, block, sizeof c);
+        const V t = behind(j), T_front = j ? magnitude(behind(j - 1)) : splat<V>(1);
+        const bool last = j == D - 1;
+        const V g_tau = grad.tau(last, c, in.numer[b * D + j], t < 0 ? V{} : t);
+        scalar_t* out = gr.samples + gradient_offset<scalar_t>(s, b, vector, j);
+        store_streaming(out, T_front - magnitude(t));
+        store_streaming(out + L, g_tau * (last ? splat<V>(in.last_delta) : in.gaps[b * D + j] * scale));
+      }
+    }
+#if defined(__AVX2__)
+    _mm_sfence();  // the streaming stores are visible to the scatter pass's threads
+#endif
+  });
+}
+
+// 1. With the geometry's gradients, per tile of target-pixel vectors (kBackwardTile): the samples
+// and their grid derivatives near to far (sampling the planes again: those need the taps'
+// differences), then per vector the compositing gradient far to near, into gr.samples, the
+// per-pixel gradients and per-vector partial sums of the per-plane ones.
+template <typename scalar_t>
+void compositing_gradient_resampled(const Sizes& s, const Inputs<scalar_t>& in, const Grads<scalar_t>& gr) {
   typedef typename Simd<scalar_t>::V V;
   constexpr int L = Simd<scalar_t>::L;
   const int64_t D = s.D, HW = s.HW;
   constexpr int64_t kTile = kBackwardTile;
-
-  // 1. Per tile of target-pixel vectors (kBackwardTile): the samples near to far (read from
-  // gr.kept, or sampled again with geometry), then per vector the compositing gradient far to near,
-  // into gr.samples, the per-pixel gradients and per-vector partial sums of the per-plane ones.
   at::parallel_for(0, s.B * tiles_per_image<kTile>(s), 1, [&](int64_t begin, int64_t end) {
-    // per vector of the tile and plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and
-    // (geometry) their grid derivatives
-    const int64_t G = geometry ? 4 * D : 0;
-    std::vector<V> T_tile(kTile * (D + 1)), T_grad_tile(kTile * (D + 1)), c_tile(kTile * 4 * D), cx_tile(kTile * G), cy_tile(kTile * G);
+    // per vector of the tile and plane: T_{j+1}, dT_{j+1}/dlogT (0 where clamped), the 4 samples and their grid derivatives
+    std::vector<V> T_tile(kTile * (D + 1)), T_grad_tile(kTile * (D + 1)), c_tile(kTile * 4 * D), cx_tile(kTile * 4 * D), cy_tile(kTile * 4 * D);
     for (int64_t task = begin; task < end; ++task) {
       const Tile<scalar_t, kTile> tile(s, in, task);
       const int64_t b = tile.b;
@@ -807,25 +884,16 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
         for (int64_t k = 0; k < tile.count; ++k) {
           const Pixels<scalar_t>& px = tile.px[k];
           V *T = &T_tile[k * (D + 1)], *T_grad = &T_grad_tile[k * (D + 1)], *c = &c_tile[k * 4 * D];
-          if constexpr (geometry) {  // the samples' grid derivatives need the taps: sample again
-            const Taps<scalar_t> taps = px.sampling_taps(j);
-            taps.on_path([&](auto path) {
-              for (int ch = 0; ch < 4; ++ch) {
-                taps.template sample<decltype(path)::value>(px.channel(j, ch), c[4 * j + ch], cx_tile[k * G + 4 * j + ch],
-                                                            cy_tile[k * G + 4 * j + ch]);
-              }
-            });
-            log_t[k] -= c[4 * j + 3] * px.delta(j);
-            T[j + 1] = px.transmittance(log_t[k]);
-            T_grad[j + 1] = log_t[k] < in.log_t_min ? V{} : T[j + 1];
-          } else {  // read what the forward kept (σ's sample is not needed without geometry)
-            const scalar_t* block = gr.kept + kept_offset<scalar_t>(s, b, tile.v0 + k, j);
-            std::memcpy(&c[4 * j], block, 3 * sizeof(V));
-            V t;
-            std::memcpy(&t, block + 3 * L, sizeof t);
-            T[j + 1] = t < 0 ? -t : t;
-            T_grad[j + 1] = t < 0 ? V{} : t;
-          }
+          const Taps<scalar_t> taps = px.sampling_taps(j);
+          taps.on_path([&](auto path) {
+            for (int ch = 0; ch < 4; ++ch) {
+              taps.template sample<decltype(path)::value>(px.channel(j, ch), c[4 * j + ch], cx_tile[k * 4 * D + 4 * j + ch],
+                                                          cy_tile[k * 4 * D + 4 * j + ch]);
+            }
+          });
+          log_t[k] -= c[4 * j + 3] * px.delta(j);
+          T[j + 1] = px.transmittance(log_t[k]);
+          T_grad[j + 1] = log_t[k] < in.log_t_min ? V{} : T[j + 1];
           weighted_numer[k] += (T[j] - T[j + 1]) * in.numer[b * D + j];
         }
       }
@@ -835,68 +903,62 @@ void backward_kernel(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
         const int n = px.n;
         const V scale = px.scale, denom = px.denom;
         const V *T = &T_tile[k * (D + 1)], *T_grad = &T_grad_tile[k * (D + 1)], *c = &c_tile[k * 4 * D];
-        const V *cx = &cx_tile[k * G], *cy = &cy_tile[k * G];
+        const V *cx = &cx_tile[k * 4 * D], *cy = &cy_tile[k * 4 * D];
         V valid{};
         for (int l = 0; l < n; ++l) valid[l] = 1;
-        const V gr_r = lanes(gr.rgb + b * 3 * HW, p0, HW), gr_g = lanes(gr.rgb + (b * 3 + 1) * HW, p0, HW);
-        const V gr_b = lanes(gr.rgb + (b * 3 + 2) * HW, p0, HW), g_depth = lanes(gr.depth + b * HW, p0, HW);
-        const V op = 1 - T[D], op_c = op < in.eps ? splat<V>(in.eps) : op;
-        const V depth = weighted_numer[k] / denom / op_c;
-        const V g_wn = g_depth / (denom * op_c);  // dL/d(Σ w numer)
-        const V g_op = lanes(gr.opacity + b * HW, p0, HW) + (op > in.eps ? -g_depth * depth / op_c : V{});
-        if constexpr (geometry) store(gr.denom + b * HW + p0, -g_depth * depth / denom, n);
+        CompositingGradient<scalar_t> grad(s, in, gr, b, p0, denom, T[D], weighted_numer[k]);
+        store(gr.denom + b * HW + p0, -grad.g_depth * grad.depth / denom, n);
 
-        scalar_t* partial = geometry ? gr.plane_partials + (b * s.vectors + tile.v0 + k) * 2 * D : nullptr;  // dL/dgaps, then dL/dnumer
-        V suffix{}, e_next{}, g_scale{}, gux{}, guy{}, gvx{}, gvy{};
+        scalar_t* partial = gr.plane_partials + (b * s.vectors + tile.v0 + k) * 2 * D;  // dL/dgaps, then dL/dnumer
+        V g_scale{}, gux{}, guy{}, gvx{}, gvy{};
         for (int64_t j = D - 1; j >= 0; --j) {
           const bool last = j == D - 1;
-          const scalar_t numer = in.numer[b * D + j], d = in.disparity[b * D + j], gap = last ? 0 : in.gaps[b * D + j];
+          const scalar_t d = in.disparity[b * D + j], gap = last ? 0 : in.gaps[b * D + j];
           const V* cj = &c[4 * j];
-          const V e = gr_r * cj[0] + gr_g * cj[1] + gr_b * cj[2] + g_wn * numer;
-          suffix += T_grad[j + 1] * (last ? -e - g_op : e_next - e);  // += dL/dT_{j+1} · dT_{j+1}/dlogT
-          e_next = e;
-          const V g_tau = -suffix, w = T[j] - T[j + 1];
-          const V g_sample[4] = {w * gr_r, w * gr_g, w * gr_b, g_tau * px.delta(j)};
+          const V g_tau = grad.tau(last, cj, in.numer[b * D + j], T_grad[j + 1]), w = T[j] - T[j + 1];
+          const V g_sample[4] = {w * grad.gr_r, w * grad.gr_g, w * grad.gr_b, g_tau * px.delta(j)};
           scalar_t* block = gr.samples + gradient_offset<scalar_t>(s, b, p0 / L, j);
           store_streaming(block, w);
           store_streaming(block + L, g_sample[3]);
-          if constexpr (geometry) {
-            scalar_t g_gap = 0, g_numer = 0;
-            const V g_gap_lanes = valid * g_tau * cj[3] * scale, g_numer_lanes = valid * w * g_wn;
-            for (int l = 0; l < L; ++l) {
-              g_gap += g_gap_lanes[l];
-              g_numer += g_numer_lanes[l];
-            }
-            partial[j] = last ? 0 : g_gap;
-            partial[D + j] = g_numer;
-            g_scale += g_tau * cj[3] * gap;
-            V gx{}, gy{};
-            for (int ch = 0; ch < 4; ++ch) {
-              gx += g_sample[ch] * cx[4 * j + ch];
-              gy += g_sample[ch] * cy[4 * j + ch];
-            }
-            gux += gx;
-            guy += gy;
-            gvx += d * gx;
-            gvy += d * gy;
+          scalar_t g_gap = 0, g_numer = 0;
+          const V g_gap_lanes = valid * g_tau * cj[3] * scale, g_numer_lanes = valid * w * grad.g_wn;
+          for (int l = 0; l < L; ++l) {
+            g_gap += g_gap_lanes[l];
+            g_numer += g_numer_lanes[l];
           }
+          partial[j] = last ? 0 : g_gap;
+          partial[D + j] = g_numer;
+          g_scale += g_tau * cj[3] * gap;
+          V gx{}, gy{};
+          for (int ch = 0; ch < 4; ++ch) {
+            gx += g_sample[ch] * cx[4 * j + ch];
+            gy += g_sample[ch] * cy[4 * j + ch];
+          }
+          gux += gx;
+          guy += gy;
+          gvx += d * gx;
+          gvy += d * gy;
         }
-        if constexpr (geometry) {
-          store(gr.scale + b * HW + p0, g_scale, n);
-          store(gr.u + (b * HW + p0) * 2, gux, n, 2, 0);
-          store(gr.u + (b * HW + p0) * 2, guy, n, 2, 1);
-          store(gr.v + (b * HW + p0) * 2, gvx, n, 2, 0);
-          store(gr.v + (b * HW + p0) * 2, gvy, n, 2, 1);
-        }
+        store(gr.scale + b * HW + p0, g_scale, n);
+        store(gr.u + (b * HW + p0) * 2, gux, n, 2, 0);
+        store(gr.u + (b * HW + p0) * 2, guy, n, 2, 1);
+        store(gr.v + (b * HW + p0) * 2, gvx, n, 2, 0);
+        store(gr.v + (b * HW + p0) * 2, gvy, n, 2, 1);
       }
     }
 #if defined(__AVX2__)
     _mm_sfence();  // the streaming stores are visible to the scatter pass's threads
 #endif
   });
+}
 
-  // 2. One plane per task: scatter the sample gradients (read in order, gradient_offset) through the
-  // bilinear taps.
+// 2. One plane per task: the planes' gradients, scattering the sample gradients (read in order,
+// gradient_offset) through the bilinear taps.
+template <typename scalar_t>
+void plane_gradients(const Sizes& s, const Inputs<scalar_t>& in, const Grads<scalar_t>& gr) {
+  typedef typename Simd<scalar_t>::V V;
+  constexpr int L = Simd<scalar_t>::L;
+  const int64_t D = s.D, HW = s.HW;
   at::parallel_for(0, s.B * D, 1, [&](int64_t begin, int64_t end) {
     std::vector<scalar_t> acc(4 * HW);  // the plane's gradient, channels interleaved
     for (int64_t task = begin; task < end; ++task) {
@@ -950,11 +1012,15 @@ std::vector<at::Tensor> backward(
                                 ptr(g_denom), ptr(partials), g_samples.data_ptr<scalar_t>(),
                                 geometry ? nullptr : kept->data_ptr<scalar_t>()};
     const Inputs<scalar_t> in = pointers<scalar_t>(rgb, sigma, at::Tensor(), u, v, disparity, gaps, scale, numer, denom, last_delta, log_t_min, eps);
+    // Gradients of sum(g_rgb * rgb) + sum(g_depth * depth) + sum(g_opacity * opacity); without
+    // `geometry` only the planes' (the grid derivatives of the samples, the per-pixel and the
+    // per-plane gradients are skipped, and their outputs are not written).
     if (geometry) {
-      backward_kernel<scalar_t, true>(s, in, grads);
+      compositing_gradient_resampled(s, in, grads);
     } else {
-      backward_kernel<scalar_t, false>(s, in, grads);
+      compositing_gradient_from_kept(s, in, grads);
     }
+    plane_gradients(s, in, grads);
   });
   if (!geometry) return {g_rgb, g_sigma};
   const at::Tensor per_plane = partials.sum(1);  // (B, 2, D)
