@@ -475,8 +475,9 @@ inline typename Simd<scalar_t>::V lanes(const scalar_t* x, int64_t p0, int64_t H
   return out;
 }
 
-// Writes a vector past the caches where it can (the sample gradients are read back only by the
-// scatter pass, after every block has written them: caching them would evict the planes).
+// Writes a vector past the caches where it is aligned, for what a pass writes and does not read
+// again (the kept samples, the sample gradients, the planes' gradients): caching it would evict
+// what the pass reads.
 template <typename scalar_t>
 inline void store_streaming(scalar_t* x, typename Simd<scalar_t>::V value) {
 #if defined(__AVX512F__)
@@ -952,6 +953,40 @@ void compositing_gradient_resampled(const Sizes& s, const Inputs<scalar_t>& in, 
   });
 }
 
+// A plane's gradient from acc (pixel p's 4 channels at acc[4p]) into its planar R, G, B planes (rgb,
+// 3 x HW) and σ plane, past the caches where it can (this pass does not read them again; cached
+// stores were 4–8 ms slower at 256², 64 planes, batch 4 on the Zen 5 CPU). With AVX-512 (float),
+// 16 pixels at a time are transposed by permutes.
+template <typename scalar_t>
+void write_planar(const scalar_t* acc, int64_t HW, scalar_t* rgb, scalar_t* sigma) {
+  int64_t p = 0;
+#if defined(__AVX512F__)
+  if constexpr (std::is_same_v<scalar_t, float>) {
+    const __m512i even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    const __m512i odd = _mm512_add_epi32(even, _mm512_set1_epi32(1));
+    const auto out = [](float* x, __m512 value) {
+      Simd<float>::V v;
+      std::memcpy(&v, &value, sizeof v);
+      store_streaming(x, v);
+    };
+    for (; p + 16 <= HW; p += 16) {
+      const float* a = acc + 4 * p;
+      const __m512 q0 = _mm512_loadu_ps(a), q1 = _mm512_loadu_ps(a + 16), q2 = _mm512_loadu_ps(a + 32), q3 = _mm512_loadu_ps(a + 48);
+      const __m512 rb0 = _mm512_permutex2var_ps(q0, even, q1), gs0 = _mm512_permutex2var_ps(q0, odd, q1);  // R B … and G σ … of pixels 0-7
+      const __m512 rb1 = _mm512_permutex2var_ps(q2, even, q3), gs1 = _mm512_permutex2var_ps(q2, odd, q3);  // of pixels 8-15
+      out(rgb + p, _mm512_permutex2var_ps(rb0, even, rb1));
+      out(rgb + HW + p, _mm512_permutex2var_ps(gs0, even, gs1));
+      out(rgb + 2 * HW + p, _mm512_permutex2var_ps(rb0, odd, rb1));
+      out(sigma + p, _mm512_permutex2var_ps(gs0, odd, gs1));
+    }
+  }
+#endif
+  for (; p < HW; ++p) {
+    for (int ch = 0; ch < 3; ++ch) rgb[ch * HW + p] = acc[4 * p + ch];
+    sigma[p] = acc[4 * p + 3];
+  }
+}
+
 // 2. One plane per task: the planes' gradients, scattering the sample gradients (read in order,
 // gradient_offset) through the bilinear taps.
 template <typename scalar_t>
@@ -976,12 +1011,11 @@ void plane_gradients(const Sizes& s, const Inputs<scalar_t>& in, const Grads<sca
         scatter.add(px.taps(j), g, px.n);
       }
       scatter.flush();
-      scalar_t *g_rgb = gr.plane_rgb + task * 3 * HW, *g_sigma = gr.plane_sigma + task * HW;
-      for (int64_t p = 0; p < HW; ++p) {
-        for (int ch = 0; ch < 3; ++ch) g_rgb[ch * HW + p] = acc[4 * p + ch];
-        g_sigma[p] = acc[4 * p + 3];
-      }
+      write_planar(acc.data(), HW, gr.plane_rgb + task * 3 * HW, gr.plane_sigma + task * HW);
     }
+#if defined(__AVX2__)
+    _mm_sfence();  // the streaming stores are visible to the threads that read the gradients
+#endif
   });
 }
 
