@@ -383,62 +383,109 @@ struct Taps {
 // the same ones adds to them, one a column further writes the left two back and reads the next two,
 // any other writes all four back. Every pixel's sum takes its terms in the same order as updating
 // memory sample by sample (the same result, bit for bit), but no update waits for the store of the
-// one before. flush() writes the held neighbours back.
+// one before. acc starts at zero, so pixel 0's neighbours are held (as zeros) from the start, and
+// flush() writes the held neighbours back. Per vector, the lanes' channel gradients are transposed
+// into one 4-channel vector each and the taps' offsets and weights put in arrays, so the lane loop
+// only loads them, and the usual case (a column further) is its straight path: 27 instructions and
+// one taken branch per sample there, against 33 and three when it extracted lanes from the vectors
+// (4-8 ms faster at 256², 64 planes, batch 4 on the Zen 5 CPU).
 template <typename scalar_t>
 class Scatter {
   typedef typename Simd<scalar_t>::V V;
   typedef scalar_t Q __attribute__((vector_size(4 * sizeof(scalar_t))));
+  static constexpr int L = Simd<scalar_t>::L;
   scalar_t* acc_;
-  int64_t W_;
-  int64_t at_ = -1;  // the held upper-left neighbour, −1 for none
-  Q n00_, n01_, n10_, n11_;
+  int64_t row_;     // 4 W: the next row's offset in acc
+  scalar_t* held_;  // the held upper-left neighbour's 4 channels (pixel 0's zeros at the start)
+  Q n00_{}, n01_{}, n10_{}, n11_{};
 
-  Q load(int64_t p) const {
+  static Q load(const scalar_t* p) {
     Q q;
-    std::memcpy(&q, acc_ + 4 * p, sizeof q);
+    std::memcpy(&q, p, sizeof q);
     return q;
   }
-  void store(int64_t p, Q q) { std::memcpy(acc_ + 4 * p, &q, sizeof q); }
+  static void store(scalar_t* p, Q q) { std::memcpy(p, &q, sizeof q); }
+
+  // q[4 l + ch] = g[ch][l]: each lane's 4 channel gradients, one vector.
+  static void transpose(const V* g, scalar_t* q) {
+#if defined(__AVX512F__)
+    if constexpr (std::is_same_v<scalar_t, float>) {
+      __m512 c[4];
+      std::memcpy(c, g, sizeof c);
+      const __m512 t0 = _mm512_unpacklo_ps(c[0], c[1]), t1 = _mm512_unpackhi_ps(c[0], c[1]);
+      const __m512 t2 = _mm512_unpacklo_ps(c[2], c[3]), t3 = _mm512_unpackhi_ps(c[2], c[3]);
+      // 128-bit block i of q_k: lane 4 i + k
+      const __m512 q0 = _mm512_shuffle_ps(t0, t2, 0x44), q1 = _mm512_shuffle_ps(t0, t2, 0xEE);
+      const __m512 q2 = _mm512_shuffle_ps(t1, t3, 0x44), q3 = _mm512_shuffle_ps(t1, t3, 0xEE);
+      const __m512 a = _mm512_shuffle_f32x4(q0, q1, 0x44), b = _mm512_shuffle_f32x4(q0, q1, 0xEE);
+      const __m512 c2 = _mm512_shuffle_f32x4(q2, q3, 0x44), d = _mm512_shuffle_f32x4(q2, q3, 0xEE);
+      _mm512_storeu_ps(q, _mm512_shuffle_f32x4(a, c2, 0x88));
+      _mm512_storeu_ps(q + 16, _mm512_shuffle_f32x4(a, c2, 0xDD));
+      _mm512_storeu_ps(q + 32, _mm512_shuffle_f32x4(b, d, 0x88));
+      _mm512_storeu_ps(q + 48, _mm512_shuffle_f32x4(b, d, 0xDD));
+      return;
+    }
+#endif
+    for (int l = 0; l < L; ++l)
+      for (int ch = 0; ch < 4; ++ch) q[4 * l + ch] = g[ch][l];
+  }
 
  public:
-  Scatter(scalar_t* acc, int64_t W) : acc_(acc), W_(W) {}
+  Scatter(scalar_t* acc, int64_t W) : acc_(acc), row_(4 * W), held_(acc) {}
 
   void flush() {
-    if (at_ < 0) return;
-    store(at_, n00_);
-    store(at_ + 1, n01_);
-    store(at_ + W_, n10_);
-    store(at_ + W_ + 1, n11_);
-    at_ = -1;
+    store(held_, n00_);
+    store(held_ + 4, n01_);
+    store(held_ + row_, n10_);
+    store(held_ + row_ + 4, n11_);
   }
 
   // The 4 channel gradients g[ch] of the first n lanes, sampled through taps.
   void add(const Taps<scalar_t>& taps, const V* g, int n) {
     const V w01 = taps.wx * (1 - taps.wy), w00 = (1 - taps.wy) - w01, w11 = taps.wx * taps.wy, w10 = taps.wy - w11;
+    alignas(64) scalar_t q[4 * L], w[4][L];
+    alignas(64) int32_t o[L];
+    transpose(g, q);
+    std::memcpy(w[0], &w00, sizeof w00);
+    std::memcpy(w[1], &w01, sizeof w01);
+    std::memcpy(w[2], &w10, sizeof w10);
+    std::memcpy(w[3], &w11, sizeof w11);
+    std::memcpy(o, &taps.o00, sizeof o);
+    scalar_t* held = held_;
+    Q n00 = n00_, n01 = n01_, n10 = n10_, n11 = n11_;
+    const int64_t row = row_;
     for (int l = 0; l < n; ++l) {
-      const int64_t o = taps.o00[l];
-      if (at_ >= 0 && o == at_ + 1) {  // then W ≥ 3 (with W = 2 every tap is on column 0): o + 1 is not held
-        store(at_, n00_);
-        store(at_ + W_, n10_);
-        n00_ = n01_;
-        n10_ = n11_;
-        n01_ = load(o + 1);
-        n11_ = load(o + W_ + 1);
-        at_ = o;
-      } else if (o != at_) {
-        flush();
-        n00_ = load(o);
-        n01_ = load(o + 1);
-        n10_ = load(o + W_);
-        n11_ = load(o + W_ + 1);
-        at_ = o;
+      scalar_t* at = acc_ + 4 * int64_t(o[l]);
+      if (__builtin_expect(at == held + 4, 1)) {  // a column further: then W ≥ 3, at + 4 is not held
+        store(held, n00);
+        store(held + row, n10);
+        n00 = n01;
+        n10 = n11;
+        n01 = load(at + 4);
+        n11 = load(at + row + 4);
+        held = at;
+      } else if (at != held) {
+        store(held, n00);
+        store(held + 4, n01);
+        store(held + row, n10);
+        store(held + row + 4, n11);
+        n00 = load(at);
+        n01 = load(at + 4);
+        n10 = load(at + row);
+        n11 = load(at + row + 4);
+        held = at;
       }
-      const Q gl = {g[0][l], g[1][l], g[2][l], g[3][l]};
-      n00_ += gl * w00[l];
-      n01_ += gl * w01[l];
-      n10_ += gl * w10[l];
-      n11_ += gl * w11[l];
+      const Q gl = load(q + 4 * l);
+      n00 += gl * w[0][l];
+      n01 += gl * w[1][l];
+      n10 += gl * w[2][l];
+      n11 += gl * w[3][l];
     }
+    held_ = held;
+    n00_ = n00;
+    n01_ = n01;
+    n10_ = n10;
+    n11_ = n11;
   }
 };
 
