@@ -386,9 +386,9 @@ struct Taps {
 // one before. acc starts at zero, so pixel 0's neighbours are held (as zeros) from the start, and
 // flush() writes the held neighbours back. Per vector, the lanes' channel gradients are transposed
 // into one 4-channel vector each and the taps' offsets and weights put in arrays, so the lane loop
-// only loads them, and the usual case (a column further) is its straight path: 27 instructions and
-// one taken branch per sample there, against 33 and three when it extracted lanes from the vectors
-// (4-8 ms faster at 256², 64 planes, batch 4 on the Zen 5 CPU).
+// only loads them, and the usual case (a column further) is its straight path: with GCC 12, 27
+// instructions and one taken branch per sample there, against 33 and three when it extracted lanes
+// from the vectors (4-8 ms faster at 256², 64 planes, batch 4 on the Zen 5 CPU).
 template <typename scalar_t>
 class Scatter {
   typedef typename Simd<scalar_t>::V V;
