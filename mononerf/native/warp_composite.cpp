@@ -394,17 +394,35 @@ class Scatter {
   typedef typename Simd<scalar_t>::V V;
   typedef scalar_t Q __attribute__((vector_size(4 * sizeof(scalar_t))));
   static constexpr int L = Simd<scalar_t>::L;
-  scalar_t* acc_;
-  int64_t row_;     // 4 W: the next row's offset in acc
-  scalar_t* held_;  // the held upper-left neighbour's 4 channels (pixel 0's zeros at the start)
-  Q n00_{}, n01_{}, n10_{}, n11_{};
-
   static Q load(const scalar_t* p) {
     Q q;
     std::memcpy(&q, p, sizeof q);
     return q;
   }
   static void store(scalar_t* p, Q q) { std::memcpy(p, &q, sizeof q); }
+
+  // The held 2 x 2 neighbours: the upper-left one's 4 channels at `at`, the next row `row` further.
+  struct Held {
+    scalar_t* at;
+    Q n00{}, n01{}, n10{}, n11{};
+    void write_back(int64_t row) const {
+      store(at, n00);
+      store(at + 4, n01);
+      store(at + row, n10);
+      store(at + row + 4, n11);
+    }
+    void read(scalar_t* p, int64_t row) {
+      at = p;
+      n00 = load(p);
+      n01 = load(p + 4);
+      n10 = load(p + row);
+      n11 = load(p + row + 4);
+    }
+  };
+
+  scalar_t* acc_;
+  int64_t row_;  // 4 W: the next row's offset in acc
+  Held held_;    // pixel 0's zeros at the start
 
   // q[4 l + ch] = g[ch][l]: each lane's 4 channel gradients, one vector.
   static void transpose(const V* g, scalar_t* q) {
@@ -431,14 +449,9 @@ class Scatter {
   }
 
  public:
-  Scatter(scalar_t* acc, int64_t W) : acc_(acc), row_(4 * W), held_(acc) {}
+  Scatter(scalar_t* acc, int64_t W) : acc_(acc), row_(4 * W), held_{acc} {}
 
-  void flush() {
-    store(held_, n00_);
-    store(held_ + 4, n01_);
-    store(held_ + row_, n10_);
-    store(held_ + row_ + 4, n11_);
-  }
+  void flush() const { held_.write_back(row_); }
 
   // The 4 channel gradients g[ch] of the first n lanes, sampled through taps.
   void add(const Taps<scalar_t>& taps, const V* g, int n) {
@@ -451,41 +464,29 @@ class Scatter {
     std::memcpy(w[2], &w10, sizeof w10);
     std::memcpy(w[3], &w11, sizeof w11);
     std::memcpy(o, &taps.o00, sizeof o);
-    scalar_t* held = held_;
-    Q n00 = n00_, n01 = n01_, n10 = n10_, n11 = n11_;
+    Held h = held_;  // a local copy, kept in registers
     const int64_t row = row_;
     for (int l = 0; l < n; ++l) {
       scalar_t* at = acc_ + 4 * int64_t(o[l]);
-      if (__builtin_expect(at == held + 4, 1)) {  // a column further: then W ≥ 3, at + 4 is not held
-        store(held, n00);
-        store(held + row, n10);
-        n00 = n01;
-        n10 = n11;
-        n01 = load(at + 4);
-        n11 = load(at + row + 4);
-        held = at;
-      } else if (at != held) {
-        store(held, n00);
-        store(held + 4, n01);
-        store(held + row, n10);
-        store(held + row + 4, n11);
-        n00 = load(at);
-        n01 = load(at + 4);
-        n10 = load(at + row);
-        n11 = load(at + row + 4);
-        held = at;
+      if (__builtin_expect(at == h.at + 4, 1)) {  // a column further: then W ≥ 3, at + 4 is not held
+        store(h.at, h.n00);
+        store(h.at + row, h.n10);
+        h.n00 = h.n01;
+        h.n10 = h.n11;
+        h.n01 = load(at + 4);
+        h.n11 = load(at + row + 4);
+        h.at = at;
+      } else if (at != h.at) {
+        h.write_back(row);
+        h.read(at, row);
       }
       const Q gl = load(q + 4 * l);
-      n00 += gl * w[0][l];
-      n01 += gl * w[1][l];
-      n10 += gl * w[2][l];
-      n11 += gl * w[3][l];
+      h.n00 += gl * w[0][l];
+      h.n01 += gl * w[1][l];
+      h.n10 += gl * w[2][l];
+      h.n11 += gl * w[3][l];
     }
-    held_ = held;
-    n00_ = n00;
-    n01_ = n01;
-    n10_ = n10;
-    n11_ = n11;
+    held_ = h;
   }
 };
 
@@ -610,6 +611,13 @@ Inputs<scalar_t> pointers(const at::Tensor& rgb, const at::Tensor& sigma, const 
           scalar_t(last_delta), scalar_t(log_t_min), scalar_t(eps)};
 }
 
+// τ_j = σ_j · δ_j: δ_j of plane j of image b for a vector of per-ray factors `scale`, the plane gap
+// times it, last_delta for the farthest plane.
+template <typename scalar_t>
+inline typename Simd<scalar_t>::V plane_delta(const Sizes& s, const Inputs<scalar_t>& in, int64_t b, int64_t j, typename Simd<scalar_t>::V scale) {
+  return j == s.D - 1 ? splat<typename Simd<scalar_t>::V>(in.last_delta) : in.gaps[b * s.D + j] * scale;
+}
+
 // The vector of target pixels p0 … p0+L−1 of image b: its lanes of the per-pixel inputs, the
 // bilinear taps of each plane and each plane's δ factor.
 template <typename scalar_t>
@@ -643,8 +651,8 @@ struct Pixels {
     return ch < 3 ? in.rgb + ((b * s.D + j) * 3 + ch) * s.HW : in.sigma + (b * s.D + j) * s.HW;
   }
   const scalar_t* pixel_major_plane(int64_t j) const { return in.pixel_major + (b * s.D + j) * 4 * s.HW; }
-  // τ_j = σ_j · δ_j: the plane gap times the per-ray factor, last_delta for the farthest plane
-  V delta(int64_t j) const { return j == s.D - 1 ? splat<V>(in.last_delta) : in.gaps[b * s.D + j] * scale; }
+  // τ_j = σ_j · δ_j (plane_delta)
+  V delta(int64_t j) const { return plane_delta(s, in, b, j, scale); }
   V transmittance(V log_t) const { return exp_nonpositive(log_t < in.log_t_min ? splat<V>(in.log_t_min) : log_t); }
 };
 
@@ -901,7 +909,7 @@ void compositing_gradient_from_kept(const Sizes& s, const Inputs<scalar_t>& in, 
         const V g_tau = grad.tau(last, c, in.numer[b * D + j], t < 0 ? V{} : t);
         scalar_t* out = gr.samples + gradient_offset<scalar_t>(s, b, vector, j);
         store_streaming(out, T_front - magnitude(t));
-        store_streaming(out + L, g_tau * (last ? splat<V>(in.last_delta) : in.gaps[b * D + j] * scale));
+        store_streaming(out + L, g_tau * plane_delta(s, in, b, j, scale));
       }
     }
 #if defined(__AVX2__)
