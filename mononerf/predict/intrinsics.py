@@ -34,9 +34,18 @@ def parse_intrinsics(value, source_hw: tuple[int, int]) -> np.ndarray:
     return numbers / np.array([width, height, width, height], dtype=np.float64)
 
 
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def camera_file_intrinsics(path: str | Path) -> np.ndarray:
-    """Normalised intrinsics of the first camera line (the first line of ``CAMERA_LINE_FIELDS``
-    fields) of a RealEstate10K camera file (or of a file holding camera lines only)."""
+    """Normalised intrinsics of the first camera line (of ``CAMERA_LINE_FIELDS`` fields) of a
+    RealEstate10K camera file (or of a file holding camera lines only); a line of numbers only with
+    another count is refused, not passed over."""
     path = Path(path)
     if path.is_dir():
         raise PredictError(f"camera_file={path}: is a folder, not a RealEstate10K camera file")
@@ -48,8 +57,13 @@ def camera_file_intrinsics(path: str | Path) -> np.ndarray:
         raise PredictError(f"camera_file={path}: not a text file") from None
     for number, line in enumerate(lines, 1):
         fields = line.split()
-        if len(fields) != CAMERA_LINE_FIELDS:
+        if not fields or not _is_number(fields[0]):  # blank, or the video URL of the first line
             continue
+        if len(fields) != CAMERA_LINE_FIELDS:
+            if all(map(_is_number, fields)):
+                raise PredictError(f"camera_file={path}:{number}: a camera line has {CAMERA_LINE_FIELDS} numbers "
+                                   f"('timestamp fx fy cx cy 0 0' + 12 pose numbers), got {len(fields)}")
+            continue  # text
         try:
             values = np.array([float(v) for v in fields[1:5]], dtype=np.float64)
         except ValueError:
@@ -67,8 +81,9 @@ def camera_file_intrinsics(path: str | Path) -> np.ndarray:
 def fov_intrinsics(fov_deg: float, source_hw: tuple[int, int]) -> np.ndarray:
     """Normalised intrinsics of a camera with horizontal field of view ``fov_deg``, square pixels
     and the principal point at the image centre."""
-    if not 0 < fov_deg < 180:
-        raise PredictError(f"fov_deg={fov_deg}: must be in (0, 180) degrees")
+    low, high = FOV_RANGE_DEG
+    if not low <= fov_deg <= high:
+        raise PredictError(f"fov_deg={fov_deg:g}: must be in {low:g}..{high:g} degrees")
     height, width = source_hw
     fx = 0.5 / math.tan(math.radians(fov_deg) / 2)
     return np.array([fx, fx * width / height, 0.5, 0.5], dtype=np.float64)

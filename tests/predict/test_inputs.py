@@ -134,6 +134,8 @@ def test_unusable_camera_files_are_named_with_the_problem(tmp_path):
         "negative.txt": (f"https://example\n300000 -0.9 0.9 0.5 0.5 0 0{pose}\n", r"negative.txt:2: fx fy cx cy must be .* got -0.9"),
         "words.txt": (f"300000 a b c d 0 0{pose}\n", r"words.txt:1: fx fy cx cy must be numbers"),
         "pixels.txt": (f"300000 900 900 270 180 0 0{pose}\n", "principal point .* outside .* normalised intrinsics"),
+        "short.txt": (f"https://example\n300000 0.9 0.9 0.5 0.5 0 0{pose[:-6]}\n300000 0.9 0.9 0.5 0.5 0 0{pose}\n",
+                      r"short.txt:2: a camera line has 19 numbers .* got 16"),
     }
     for name, (text, problem) in cases.items():
         (tmp_path / name).write_text(text)
@@ -155,6 +157,9 @@ def test_camera_file_and_field_of_view(shared_data):
     K = pixel_intrinsics(guess, (360, 540), (0, 0, 360, 540), (360, 540))
     assert K[0, 0] == pytest.approx(270 / math.tan(math.radians(30))) and K[1, 1] == pytest.approx(K[0, 0])
     assert "60 deg" in choose_intrinsics(None, None, 60, (360, 540))[1]
+    for fov in (0.5, 175):  # FOV_RANGE_DEG, as for given intrinsics
+        with pytest.raises(PredictError, match=f"fov_deg={fov}: must be in 1..170 degrees"):
+            choose_intrinsics(None, None, fov, (360, 540))
     with pytest.raises(PredictError, match="not both"):
         choose_intrinsics("1,1,0.5,0.5", camera_file, 60, (360, 540))
     with pytest.raises(PredictError, match="no RealEstate10K camera line"):
