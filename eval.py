@@ -12,16 +12,14 @@ from mononerf.config import ConfigError
 from mononerf.evaluation.io import PredictionError
 from mononerf.evaluation.runner import evaluate
 from mononerf.lit.checkpoint_io import CheckpointError
-from mononerf.run_config import exit_refused, record_config
+from mononerf.run_config import record_config, refusing
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="eval")
 def main(cfg: DictConfig) -> None:
     record_config(cfg)  # a new run folder per evaluation (run_name holds the start time): nothing to refuse
-    try:
+    with refusing(ConfigError, CheckpointError, PredictionError, *DATA_ERRORS):  # one line, not Hydra's traceback
         evaluate(cfg)
-    except (ConfigError, CheckpointError, PredictionError, *DATA_ERRORS) as err:  # one line, not Hydra's traceback
-        exit_refused(f"{type(err).__name__}: {err}")
 
 
 if __name__ == "__main__":

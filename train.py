@@ -14,8 +14,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from datamodules.errors import DATA_ERRORS
 from mononerf.config import ConfigError, build_module, check_resumable, validate
+from mononerf.evaluation.runner import evaluate_after_training, load_task
 from mononerf.lit.checkpoint_io import CheckpointError
-from mononerf.run_config import exit_refused, record_config
+from mononerf.run_config import record_config, refusing
 from mononerf.sweep import run_job
 
 log = logging.getLogger("mononerf.train")
@@ -57,8 +58,6 @@ def train(cfg: DictConfig, ckpt_path: str | None) -> dict:
     trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     if cfg.get("eval_tasks"):
-        from mononerf.evaluation.runner import evaluate_after_training
-
         last = Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt"
         metrics.update(evaluate_after_training(cfg, str(last)))
     return metrics
@@ -67,14 +66,14 @@ def train(cfg: DictConfig, ckpt_path: str | None) -> dict:
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     OmegaConf.set_struct(cfg, True)
-    try:
+    with refusing(ConfigError, CheckpointError, *DATA_ERRORS):  # one line, not Hydra's traceback
         validate(cfg)
+        for name in cfg.get("eval_tasks") or []:  # known, with valid defaults: before training, not after
+            load_task(name)
         ckpt_path = resolve_checkpoint(cfg)
         if ckpt_path is not None:  # also before a finished run's stored metrics are returned
             check_resumable(cfg, ckpt_path)
         metrics = run_job(cfg, lambda job_cfg: train(job_cfg, ckpt_path))
-    except (ConfigError, CheckpointError, *DATA_ERRORS) as err:  # one line, not Hydra's traceback
-        exit_refused(f"{type(err).__name__}: {err}")
     return metrics.get("val/loss")
 
 

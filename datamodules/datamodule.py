@@ -255,7 +255,7 @@ class VideoDataModule(L.LightningDataModule):
         report.sequences, report.frames, report.samples = used, sum(map(len, sequences)), len(clips)
         self.reports[role] = report
         if not clips and role != "val":
-            hint = self._span_hint(self.tasks[role], sequences)
+            hint = self._span_hint(self.tasks[role], sequences) or self._split_hint(role, sequences)
             raise DataConfigError(f"no {self.tasks[role]} samples for the {role} loader{hint}.\n{self.summary()}")
         skip = role != "test"
         train = role == "train"
@@ -279,6 +279,12 @@ class VideoDataModule(L.LightningDataModule):
             return ""
         count = len(sequences)
         return f": a sample spans {span} listed frames (data {keys}), the longest of {count} sequences has {longest}"
+
+    def _split_hint(self, role: str, sequences: list[Sequence]) -> str:
+        """How to name the scenes of an empty seeded ScanNet split ("" otherwise)."""
+        if self.kind != "scannet" or sequences or role in self.split_files:
+            return ""
+        return f": the seeded split left no scene for it; list the scenes in a file and pass data.split_files.{role}=<file>"
 
     # ---------------------------------------------------------------- lightning
     def setup(self, stage: str | None = None) -> None:

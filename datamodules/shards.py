@@ -32,7 +32,7 @@ import numpy as np
 from litdata import StreamingDataLoader, StreamingDataset, optimize
 
 from datamodules.dataset import ClipDataset, collate_samples, frames_sample
-from datamodules.errors import DataWarning, FrameReadError
+from datamodules.errors import DataConfigError, DataWarning, FrameReadError, format_error
 from datamodules.image_io import decode_rgb
 from datamodules.sequence import FileSequence
 from datamodules.transforms import RESIZE_MODES, augment
@@ -191,15 +191,15 @@ class ShardDataModule(L.LightningDataModule):
     ):
         super().__init__()
         if resize not in RESIZE_MODES:
-            raise ValueError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
+            raise DataConfigError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
         meta_path = Path(root) / "meta.json"
         if not meta_path.is_file():
             raise FileNotFoundError(f"data.root={root}: no meta.json; write shards with `python -m datamodules.convert`")
         self.meta = json.loads(meta_path.read_text())
         if self.meta.get("format") != FORMAT:
-            raise ValueError(f"{meta_path}: format {self.meta.get('format')!r}, this reader reads {FORMAT!r}")
+            raise format_error(meta_path, None, f"format {self.meta.get('format')!r}, this reader reads {FORMAT!r}")
         if not self.meta.get("complete"):
-            raise ValueError(f"{meta_path}: the conversion did not finish; run it again")
+            raise format_error(meta_path, None, "the conversion did not finish; run it again")
         self.save_hyperparameters()
         self.root = Path(root)
 

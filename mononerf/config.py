@@ -68,8 +68,23 @@ def validate_loss(loss: DictConfig):
     )
 
 
+# Integer options of the data modules and their least values, checked where a config sets them.
+DATA_COUNTS = (
+    ("batch_size", 1), ("eval_batch_size", 1), ("num_workers", 0), ("clip_length", 2), ("interval", 1),
+    ("pose_clip_length", 2), ("nvs_gap", 1), ("nvs_stride", 1), ("depth_stride", 1),
+)
+
+
+def validate_loader_options(data: DictConfig | dict):
+    """Check the integer options of the ``data`` group (``DATA_COUNTS``)."""
+    for key, minimum in DATA_COUNTS:
+        if data.get(key) is not None:
+            _integer(data[key], f"data.{key}", minimum)
+
+
 def validate_data(data: DictConfig):
-    """Check the ``data`` group (image size, ratio, root)."""
+    """Check the ``data`` group (image size, ratio, root, integer options)."""
+    validate_loader_options(data)
     size = list(data.image_size)
     _require(
         len(size) == 2 and valid_image_size(*map(int, size)),

@@ -6,15 +6,18 @@ already holds a run (a resumed training run, a prediction's ``out``), a session 
 refused (another model config, an earlier prediction without ``overwrite=true``) would replace the
 record of the run that made the folder. So ``conf/hydra/default.yaml`` and ``conf/predict.yaml``
 set ``hydra.output_subdir: null`` and the entry points call ``record_config`` once their checks
-have passed. ``exit_refused`` ends a refused session with its reason, in the run's log file too.
+have passed. ``exit_refused`` ends a refused session with its reason, in the run's log file too;
+``refusing`` does that for the errors that name the bad input, wherever they are raised.
 """
 
 import logging
 import sys
+from contextlib import contextmanager
 from pathlib import Path
-from typing import NoReturn
+from typing import Iterator, NoReturn
 
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import InstantiationException
 from omegaconf import DictConfig, OmegaConf
 
 RECORD_DIR = ".hydra"
@@ -41,3 +44,31 @@ def exit_refused(message: str) -> NoReturn:
         if isinstance(handler, logging.FileHandler):
             handler.handle(record)
     sys.exit(message)
+
+
+def one_line(err: BaseException) -> str:
+    """``"<type>: <message>"`` of a refused session's error. A DataLoader worker's error comes back
+    with the worker's traceback as its message (``Caught <type> in DataLoader worker process N.
+    Original Traceback ...``): of that, the last line's message is kept, the one the data layer wrote."""
+    message = str(err)
+    if message.startswith("Caught ") and "Original Traceback" in message:
+        name, separator, original = message.rstrip().splitlines()[-1].partition(": ")
+        if separator and name.rsplit(".", 1)[-1] == type(err).__name__:
+            message = original
+    return f"{type(err).__name__}: {message}"
+
+
+@contextmanager
+def refusing(*errors: type[BaseException]) -> Iterator[None]:
+    """Within it, one of ``errors`` (also when Hydra's ``instantiate`` wrapped it, or a DataLoader
+    worker raised it) ends the session with ``exit_refused(one_line(error))``: one line, no traceback.
+    Any other exception propagates."""
+    try:
+        yield
+    except Exception as err:
+        cause = err
+        while isinstance(cause, InstantiationException) and cause.__cause__ is not None:
+            cause = cause.__cause__
+        if not isinstance(cause, errors):
+            raise
+        exit_refused(one_line(cause))

@@ -88,6 +88,11 @@ def test_bad_config_stops_with_one_clear_line(synthetic_root, tmp_path):
     assert len(stderr.strip().splitlines()) == 1
     stderr = _stderr_of_failing_train(tmp_path, synthetic_root, f"ckpt_path={tmp_path / 'missing.ckpt'}")
     assert stderr.strip().splitlines() == [f"ConfigError: ckpt_path: no such checkpoint file: {tmp_path / 'missing.ckpt'}"]
+    stderr = _stderr_of_failing_train(tmp_path, synthetic_root, "eval_tasks=[depth,segm]")  # before training, not after
+    assert stderr.strip().splitlines() == ["ConfigError: eval_tasks: no task 'segm'; the tasks are depth, pose, nvs"]
+    stderr = _stderr_of_failing_train(tmp_path, synthetic_root, "data.resize=foo")  # raised inside Hydra's instantiate
+    assert stderr.strip().splitlines()[-1] == "DataConfigError: resize must be one of ('squash', 'crop'), got 'foo'"
+    assert "Traceback" not in stderr and "instantiate" not in stderr
 
 
 def test_resuming_with_another_model_config_stops_naming_the_settings(synthetic_root, tmp_path):

@@ -1,9 +1,36 @@
-"""Common shape of the evaluation protocols."""
+"""Common shape of the evaluation protocols, and the checks of their options."""
 
+import math
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import torch
+
+from mononerf.config import ConfigError
+
+
+def _yaml(value: Any) -> str:
+    """``value`` as a config file writes it (null, true, false)."""
+    return "null" if value is None else str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def check_choice(key: str, value: Any, allowed: tuple) -> None:
+    """``ConfigError`` naming ``task.<key>`` unless ``value`` is one of ``allowed``."""
+    if value not in allowed:
+        raise ConfigError(f"task.{key} must be one of {', '.join(map(_yaml, allowed))}; got {value!r}")
+
+
+def check_count(key: str, value: Any) -> None:
+    """``ConfigError`` naming ``task.<key>`` unless ``value`` is an integer >= 0."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ConfigError(f"task.{key} must be an integer >= 0; got {value!r}")
+
+
+def check_depth_range(min_depth: Any, max_depth: Any) -> None:
+    """``ConfigError`` unless 0 < ``min_depth`` < ``max_depth`` < inf (``task.min_depth``/``max_depth``)."""
+    numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (min_depth, max_depth))
+    if not (numbers and 0 < min_depth < max_depth and math.isfinite(max_depth)):
+        raise ConfigError(f"task.min_depth/max_depth must satisfy 0 < min_depth < max_depth (metres); got {min_depth!r}/{max_depth!r}")
 
 
 class Evaluation:
@@ -14,6 +41,11 @@ class Evaluation:
     With ``export`` set, predictions are written there in the layout of
     :mod:`mononerf.evaluation.io`, which is also what ``predictions`` reads.
     """
+
+    @staticmethod
+    def check_options(**options) -> None:
+        """``ConfigError`` naming the first of the protocol's options (``conf/task/<name>.yaml``) that
+        it does not take; the constructor calls it, ``eval.py`` too before loading anything."""
 
     def __init__(self, model: Optional[torch.nn.Module], predictions: Optional[str], export: Optional[str]):
         if (model is None) == (predictions is None):

@@ -12,8 +12,8 @@ from typing import Literal, Optional
 import torch
 
 from mononerf.evaluation import io
-from mononerf.evaluation.base import Evaluation
 from mononerf.config import ConfigError
+from mononerf.evaluation.base import Evaluation, check_choice, check_depth_range
 from mononerf.metrics.depth import METRIC_NAMES, NYU_EIGEN_CROP, NYU_FRAME_HW, DepthMetrics, resize_to
 
 
@@ -27,6 +27,18 @@ def gt_depths(batch: dict) -> list[torch.Tensor]:
 class DepthEvaluation(Evaluation):
     """Depth protocol. ``crop="auto"`` applies the NYU Eigen crop to NYU data and no crop otherwise."""
 
+    @staticmethod
+    def check_options(depth_source="rendered", min_depth=0.1, max_depth=10.0, median_scaling=True, crop=None, **_) -> None:
+        check_choice("depth_source", depth_source, ("rendered", "monocular"))
+        check_depth_range(min_depth, max_depth)
+        check_choice("median_scaling", median_scaling, (True, False))
+        box = crop in (None, "auto") or (
+            isinstance(crop, (list, tuple)) and len(crop) == 4 and all(isinstance(v, int) and v >= 0 for v in crop)
+            and crop[0] < crop[1] and crop[2] < crop[3]
+        )
+        if not box:
+            raise ConfigError(f"task.crop must be auto, null or [top, bottom, left, right] pixels (top < bottom, left < right); got {crop!r}")
+
     def __init__(
         self,
         model: Optional[torch.nn.Module] = None,
@@ -39,9 +51,8 @@ class DepthEvaluation(Evaluation):
         crop=None,
         dataset_kind: Optional[str] = None,
     ):
+        self.check_options(depth_source, min_depth, max_depth, median_scaling, crop)
         super().__init__(model, predictions, export)
-        if depth_source not in ("rendered", "monocular"):
-            raise ValueError(f"depth_source must be 'rendered' or 'monocular', got {depth_source!r}")
         if crop == "auto":
             crop = NYU_EIGEN_CROP if dataset_kind == "nyu" else None
         self.depth_source = depth_source
@@ -82,8 +93,15 @@ class DepthEvaluation(Evaluation):
             self.n_samples += 1
 
     def finish(self) -> tuple[dict, dict]:
-        baseline = self.baseline.compute()
-        return self.metrics.compute(), {name: baseline[name] for name in METRIC_NAMES}
+        """``ConfigError`` when no image had a GT pixel in range: no metric is defined then."""
+        metrics, baseline = self.metrics.compute(), self.baseline.compute()
+        if self.n_samples and not metrics["n_images"]:
+            raise ConfigError(
+                f"none of the {self.n_samples} test images has GT depth in ({self.metrics.min_depth}, {self.metrics.max_depth}) m "
+                f"(task.min_depth, task.max_depth{', after the crop' if self.metrics.crop else ''}): "
+                "check the GT's depth value per metre (data.depth_units)"
+            )
+        return metrics, {name: baseline[name] for name in METRIC_NAMES}
 
     def meta(self) -> dict:
         """With rendered depth, ``plane_weights``: the mean compositing weight of each plane (near →

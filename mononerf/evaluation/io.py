@@ -159,7 +159,10 @@ def load_image(path: Path, hw: tuple[int, int] | None = None) -> torch.Tensor:
     if pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] not in (3, 4):
         raise PredictionError(f"{path}: expected an 8-bit RGB image, got {pixels.dtype} {pixels.shape}")
     if hw is not None and tuple(pixels.shape[:2]) != tuple(hw):
-        raise PredictionError(f"{path}: view is {pixels.shape[0]}x{pixels.shape[1]}, the target {hw[0]}x{hw[1]}")
+        raise PredictionError(
+            f"{path}: view is {pixels.shape[0]}x{pixels.shape[1]}, the target {hw[0]}x{hw[1]} "
+            f"(views exported at another working resolution: evaluate with data.image_size=[{pixels.shape[0]},{pixels.shape[1]}])"
+        )
     return torch.from_numpy(np.ascontiguousarray(pixels[..., :3])).permute(2, 0, 1).float() / 255.0
 
 

@@ -19,7 +19,7 @@ import torch
 from torchvision.utils import make_grid
 
 from mononerf.evaluation import io
-from mononerf.evaluation.base import Evaluation
+from mononerf.evaluation.base import Evaluation, check_choice, check_count
 from mononerf.geometry.poses import relative_pose
 from mononerf.metrics.depth import resize_to
 from mononerf.metrics.nvs import NVSMetrics
@@ -63,6 +63,12 @@ def error_map(a: torch.Tensor, b: torch.Tensor, gain: float = 4.0) -> torch.Tens
 class NVSEvaluation(Evaluation):
     """NVS protocol; ``grid_path`` receives a source / target / rendered / error grid of ``grid_items`` pairs."""
 
+    @staticmethod
+    def check_options(pose_scale="predicted", lpips_net="vgg", grid_items=8, **_) -> None:
+        check_choice("pose_scale", pose_scale, ("predicted", "depth", "none"))
+        check_choice("lpips_net", lpips_net, ("vgg", "alex", None))
+        check_count("grid_items", grid_items)
+
     def __init__(
         self,
         model: Optional[torch.nn.Module] = None,
@@ -73,9 +79,8 @@ class NVSEvaluation(Evaluation):
         grid_path: Optional[str] = None,
         grid_items: int = 8,
     ):
+        self.check_options(pose_scale, lpips_net, grid_items)
         super().__init__(model, predictions, export)
-        if pose_scale not in ("predicted", "depth", "none"):
-            raise ValueError(f"pose_scale must be 'predicted', 'depth' or 'none', got {pose_scale!r}")
         self.pose_scale = pose_scale
         self.metrics = NVSMetrics(lpips_net)
         self.baseline = self.metrics.clone()

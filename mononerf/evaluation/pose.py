@@ -16,7 +16,7 @@ import torch
 from matplotlib.figure import Figure
 
 from mononerf.evaluation import io
-from mononerf.evaluation.base import Evaluation
+from mononerf.evaluation.base import Evaluation, check_choice, check_count
 from mononerf.metrics.trajectory import (
     ATE_NAMES,
     StepCorrelation,
@@ -59,6 +59,12 @@ def plot_trajectory(path: Path, est: torch.Tensor, gt: torch.Tensor, title: str)
 class PoseEvaluation(Evaluation):
     """Pose protocol; ``plots_dir`` receives up to ``max_plots`` clip plots."""
 
+    @staticmethod
+    def check_options(align="sim3", convention="centers", max_plots=10, **_) -> None:
+        check_choice("align", align, ("sim3", "se3", "none"))
+        check_choice("convention", convention, ("centers", "w2c_translation"))
+        check_count("max_plots", max_plots)
+
     def __init__(
         self,
         model: Optional[torch.nn.Module] = None,
@@ -69,6 +75,7 @@ class PoseEvaluation(Evaluation):
         plots_dir: Optional[str] = None,
         max_plots: int = 10,
     ):
+        self.check_options(align, convention, max_plots)
         super().__init__(model, predictions, export)
         self.metrics = TrajectoryMetrics(align, convention)
         self.baseline = TrajectoryMetrics(align, convention)

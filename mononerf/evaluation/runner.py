@@ -8,7 +8,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from mononerf.config import IMAGE_SIZE_RULE, ConfigError, valid_image_size
+from mononerf.config import IMAGE_SIZE_RULE, ConfigError, valid_image_size, validate_loader_options
 from mononerf.evaluation import io
 from mononerf.files import write_atomic
 from mononerf.lit.checkpoint_io import load_module
@@ -67,11 +67,33 @@ def data_at_working_size(cfg: DictConfig, checkpoint: Optional[dict]) -> DictCon
     return data
 
 
+def task_options(task: DictConfig) -> tuple[str, dict]:
+    """The protocol name of a ``task`` config and its options (without the data module's ``data``)."""
+    options = OmegaConf.to_container(task, resolve=True)
+    options.pop("data", None)
+    return options.pop("name"), options
+
+
+def check_task(task: DictConfig) -> None:
+    """``ConfigError`` naming the first option of ``task`` its protocol does not take."""
+    name, options = task_options(task)
+    PROTOCOLS[name].check_options(**options)
+
+
+def load_task(name: str) -> DictConfig:
+    """The defaults of task ``name`` (``conf/task/<name>.yaml``), checked; ``ConfigError`` for an
+    unknown task."""
+    path = TASK_CONFIGS / f"{name}.yaml"
+    if name not in PROTOCOLS or not path.is_file():
+        raise ConfigError(f"eval_tasks: no task {name!r}; the tasks are {', '.join(PROTOCOLS)}")
+    task = OmegaConf.load(path)
+    check_task(task)
+    return task
+
+
 def build_evaluation(cfg: DictConfig, model: Optional[torch.nn.Module], out_dir: Path) -> Evaluation:
     """The protocol of ``cfg.task`` with its options; plots and grids go to ``out_dir``."""
-    task = OmegaConf.to_container(cfg.task, resolve=True)
-    name = task.pop("name")
-    task.pop("data", None)
+    name, task = task_options(cfg.task)
     placed = {
         "depth": {"dataset_kind": cfg.data.get("kind")},
         "pose": {"plots_dir": str(out_dir / "plots")},
@@ -93,6 +115,9 @@ def evaluate(cfg: DictConfig, datamodule=None) -> dict:
         raise ConfigError("give exactly one of ckpt_path=<checkpoint> or predictions=<folder>")
     if cfg.predictions is not None and not Path(cfg.predictions).is_dir():
         raise ConfigError(f"predictions: no such folder: {cfg.predictions}")
+    check_task(cfg.task)
+    task_data = OmegaConf.to_container(cfg.task.get("data") or {}, resolve=True)
+    validate_loader_options({**OmegaConf.to_container(cfg.data, resolve=True), **task_data})  # the task's data arguments win
     device = resolve_device(cfg.device)
     module, checkpoint = load_module(cfg.ckpt_path, device) if cfg.ckpt_path is not None else (None, None)
     model = None if module is None else module.model
@@ -158,7 +183,7 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict:
     for name in cfg.eval_tasks:
         eval_cfg = OmegaConf.create(
             {
-                "task": OmegaConf.load(TASK_CONFIGS / f"{name}.yaml"),
+                "task": load_task(name),
                 "data": OmegaConf.to_container(cfg.data, resolve=True),
                 "paths": {"output_dir": str(Path(cfg.paths.output_dir) / "eval" / name)},
                 "ckpt_path": ckpt_path,

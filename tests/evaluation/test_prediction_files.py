@@ -51,7 +51,7 @@ def test_bad_rendered_views(tmp_path):
     good = np.zeros((16, 20, 3), np.uint8)
     iio.imwrite(tmp_path / "good.png", good)
     assert io.load_image(tmp_path / "good.png", (16, 20)).shape == (3, 16, 20)
-    with pytest.raises(io.PredictionError, match="good.png: view is 16x20, the target 32x20"):
+    with pytest.raises(io.PredictionError, match=r"good.png: view is 16x20, the target 32x20 .* data.image_size=\[16,20\]"):
         io.load_image(tmp_path / "good.png", (32, 20))
     iio.imwrite(tmp_path / "grey.png", good[..., 0])
     with pytest.raises(io.PredictionError, match=r"grey.png: expected an 8-bit RGB image, got uint8 \(16, 20\)"):

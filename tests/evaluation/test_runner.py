@@ -64,6 +64,43 @@ def test_exactly_one_source_of_predictions(tmp_path):
         evaluate(eval_config(tmp_path, f"predictions={tmp_path / 'missing'}"), datamodule=ListDataModule([]))
 
 
+@pytest.mark.parametrize(
+    "task, override, message",
+    [
+        ("depth", "task.depth_source=stereo", "task.depth_source must be one of rendered, monocular; got 'stereo'"),
+        ("depth", "task.min_depth=20", "task.min_depth/max_depth must satisfy 0 < min_depth < max_depth (metres); got 20/10.0"),
+        ("depth", "task.max_depth=-1", "task.min_depth/max_depth must satisfy 0 < min_depth < max_depth (metres); got 0.1/-1"),
+        ("depth", "task.median_scaling=maybe", "task.median_scaling must be one of true, false; got 'maybe'"),
+        ("depth", "task.crop=[1,2]", "task.crop must be auto, null or [top, bottom, left, right] pixels"),
+        ("depth", "task.crop=[10,5,0,8]", "task.crop must be auto, null or [top, bottom, left, right] pixels"),
+        ("pose", "task.align=foo", "task.align must be one of sim3, se3, none; got 'foo'"),
+        ("pose", "task.convention=foo", "task.convention must be one of centers, w2c_translation; got 'foo'"),
+        ("pose", "task.max_plots=-1", "task.max_plots must be an integer >= 0; got -1"),
+        ("nvs", "task.pose_scale=foo", "task.pose_scale must be one of predicted, depth, none; got 'foo'"),
+        ("nvs", "task.lpips_net=foo", "task.lpips_net must be one of vgg, alex, null; got 'foo'"),
+        ("depth", "data.eval_batch_size=0", "data.eval_batch_size must be an integer >= 1, got 0"),
+        ("pose", "data.num_workers=-1", "data.num_workers must be an integer >= 0, got -1"),
+        ("pose", "task.data.pose_clip_length=1", "data.pose_clip_length must be an integer >= 2, got 1"),
+    ],
+)
+def test_task_and_loader_options_are_checked_before_anything_is_loaded(tmp_path, task, override, message):
+    cfg = eval_config(tmp_path, f"task={task}", "data=re10k", f"ckpt_path={tmp_path / 'not_read.ckpt'}", override)
+    with pytest.raises(ConfigError) as err:  # not CheckpointError: the checkpoint is not opened yet
+        evaluate(cfg, datamodule=ListDataModule([]))
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_no_image_with_gt_depth_in_range_is_an_error_not_nan(tmp_path):
+    batches = [make_batch(["seqA", "seqB"], 1)]  # GT depth 0.5-8.5 m
+    for seq, ids, depth in zip(batches[0]["sequence"], batches[0]["frame_ids"], batches[0]["depth"]):
+        io.save_depth(tmp_path / "pred", seq, ids[0], depth[0])
+    batches[0]["depth"] = batches[0]["depth"] * 1000  # as if millimetres were read as metres
+    cfg = eval_config(tmp_path, "task=depth", f"predictions={tmp_path / 'pred'}")
+    with pytest.raises(ConfigError, match=r"none of the 2 test images has GT depth in \(0.1, 10.0\) m .*data.depth_units"):
+        evaluate(cfg, datamodule=ListDataModule(batches))
+    assert not (tmp_path / "out" / "results.json").exists()
+
+
 def test_eval_py_stops_with_one_line_naming_the_problem(tmp_path):
     garbage = tmp_path / "labeled.mat"
     garbage.write_text("not a MATLAB file")  # h5py's own error does not name the file
