@@ -281,9 +281,13 @@ class VideoDataModule(L.LightningDataModule):
         return f": a sample spans {span} listed frames (data {keys}), the longest of {count} sequences has {longest}"
 
     def _split_hint(self, role: str, sequences: list[Sequence]) -> str:
-        """How to name the scenes of an empty seeded ScanNet split ("" otherwise)."""
-        if self.kind != "scannet" or sequences or role in self.split_files:
+        """Why a ScanNet split has no scene, when its split file is empty or its seeded split left
+        none ("" otherwise)."""
+        if self.kind != "scannet" or sequences:
             return ""
+        if role in self.split_files:
+            path = self.split_files[role]
+            return "" if scannet.read_split_file(path) else f": its split file {path} lists no scene"
         return f": the seeded split left no scene for it; list the scenes in a file and pass data.split_files.{role}=<file>"
 
     # ---------------------------------------------------------------- lightning

@@ -47,9 +47,10 @@ def read_rgb(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(_imread(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
-def decode_rgb(data: bytes, name: str) -> np.ndarray:
-    """``read_rgb`` for an encoded image held in memory (``name`` is used in errors)."""
-    _check_jpeg_complete(data[:2], data[-64:], name)
+def decode_rgb(data: bytes | memoryview, name: str) -> np.ndarray:
+    """``read_rgb`` for an encoded image held in memory, bytes or a memoryview (what LitData's
+    reader hands over); ``name`` is used in errors."""
+    _check_jpeg_complete(bytes(data[:2]), bytes(data[-64:]), name)
     array = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
     if array is None:
         raise FrameReadError(f"cannot decode {name}: not an image")

@@ -110,6 +110,9 @@ def load_scene(
     scene_dir = Path(scene_dir)
     colors = _indexed_files(scene_dir / "color", COLOR_EXTENSIONS)
     depths = _indexed_files(scene_dir / "depth", (".png",))
+    uncoloured = sorted(set(_indexed_files(scene_dir / "pose", (".txt",))) - set(colors))
+    if uncoloured:  # exported frames missing on disk: the clips would bridge the gap
+        warn_dropped(f"ScanNet scene {scene_dir}", "without a colour frame", [f"pose/{i}.txt" for i in uncoloured], report)
     indices, poses = _read_poses(scene_dir, sorted(colors), report)
     if indices:
         labels = [f"pose/{index}.txt" for index in indices]

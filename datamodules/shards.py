@@ -32,7 +32,7 @@ import numpy as np
 from litdata import StreamingDataLoader, StreamingDataset, optimize
 
 from datamodules.dataset import ClipDataset, collate_samples, frames_sample
-from datamodules.errors import DataConfigError, DataWarning, FrameReadError, format_error
+from datamodules.errors import DATA_ERRORS, DataConfigError, DataWarning, FrameReadError, format_error
 from datamodules.image_io import decode_rgb
 from datamodules.sequence import FileSequence
 from datamodules.transforms import RESIZE_MODES, augment
@@ -224,6 +224,21 @@ class ShardDataModule(L.LightningDataModule):
 
 
 # ------------------------------------------------------------------------------- command line
+def at_least(minimum: int):
+    """An argparse type: an integer >= ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}")
+        return value
+
+    return parse
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m datamodules.convert",
@@ -232,8 +247,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--from", dest="kind", required=True, choices=("re10k", "scannet"), help="dataset layout")
     parser.add_argument("--root", required=True, help="dataset root (as data.root)")
     parser.add_argument("--to", dest="out", required=True, help="output folder of the shards")
-    parser.add_argument("--clip-length", type=int, default=3)
-    parser.add_argument("--interval", type=int, default=5)
+    parser.add_argument("--clip-length", type=at_least(2), default=3, help="frames per clip (>= 2)")
+    parser.add_argument("--interval", type=at_least(1), default=5, help="listed frames between clip frames (>= 1)")
     parser.add_argument("--ratio", type=float, default=1.0, help="fraction of training sequences kept")
     parser.add_argument("--val-fraction", type=float, default=0.05, help="held out as val without a val split")
     parser.add_argument("--split-file", action="append", default=[], metavar="ROLE=PATH", help="ScanNet scene lists")
@@ -252,19 +267,26 @@ def main(argv=None) -> dict:
         role, sep, path = item.partition("=")
         if not sep or role not in ("train", "val", "test"):
             raise SystemExit(f"--split-file must be ROLE=PATH with ROLE train, val or test; got {item!r}")
+        if not Path(path).is_file():
+            raise SystemExit(f"--split-file {item}: no such file")
         split_files[role] = path
-    datamodule = VideoDataModule(
-        kind=args.kind,
-        root=args.root,
-        split_files=split_files,
-        val_fraction=args.val_fraction,
-        clip_length=args.clip_length,
-        interval=args.interval,
-        ratio=args.ratio,
-        load_depth=False,
-        seed=args.seed,
-        num_workers=0,
-    )
-    meta = convert(datamodule, args.out, args.chunk_bytes, args.workers)
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise SystemExit(f"--to {args.out}: exists and is not a folder")
+    try:
+        datamodule = VideoDataModule(
+            kind=args.kind,
+            root=args.root,
+            split_files=split_files,
+            val_fraction=args.val_fraction,
+            clip_length=args.clip_length,
+            interval=args.interval,
+            ratio=args.ratio,
+            load_depth=False,
+            seed=args.seed,
+            num_workers=0,
+        )
+        meta = convert(datamodule, args.out, args.chunk_bytes, args.workers)
+    except (*DATA_ERRORS, FileExistsError) as err:  # they name the file or option: one line, not a traceback
+        raise SystemExit(f"{type(err).__name__}: {err}") from None
     print(f"{args.out}: {meta['counts']} clips ({args.kind} at {args.root})")
     return meta

@@ -906,8 +906,13 @@ def main(argv: list[str] | None = None) -> None:
                         help="write a PNG preview; with a complete set at --out nothing is regenerated")
     args = parser.parse_args(argv)
     out = Path(args.out)
-    if args.frames < 6:
-        parser.error("--frames must be at least 6")
+    least = {"--num-train": (args.num_train, 1), "--num-val": (args.num_val, 0), "--num-test": (args.num_test, 0),
+             "--frames": (args.frames, 6), "--size": (args.size, 16), "--workers": (args.workers, 1)}
+    for flag, (value, minimum) in least.items():
+        if value < minimum:
+            parser.error(f"{flag} must be at least {minimum}, got {value}")
+    if out.exists() and not out.is_dir():
+        parser.error(f"--out {out}: exists and is not a folder")
     if args.preview is None or not (out / ".complete").exists():
         meta = generate(out, args.layout, args.num_train, args.num_val, args.num_test, args.frames,
                         args.size, args.seed, args.workers)

@@ -85,6 +85,8 @@ class BenchConfig:
         height, width, planes, batch = map(int, parts)
         if not valid_image_size(height, width):
             raise argparse.ArgumentTypeError(f"config {text!r}: H and W must be {IMAGE_SIZE_RULE}")
+        if planes < 2 or batch < 1:
+            raise argparse.ArgumentTypeError(f"config {text!r}: at least 2 planes (D) and a batch (B) of 1")
         return cls(height, width, planes, batch)
 
     @property
@@ -661,6 +663,19 @@ def count(minimum: int):
     return parse
 
 
+PARTS = ("train", "inference", "renderer", "data")
+
+
+def parts_of(allowed: tuple):
+    """argparse type: a comma-separated selection of ``allowed``, returned as given."""
+    def parse(text: str) -> str:
+        unknown = [part for part in text.split(",") if part not in allowed]
+        if unknown or not text:
+            raise argparse.ArgumentTypeError(f"{', '.join(unknown) or 'nothing'}: not one of {', '.join(allowed)}")
+        return text
+    return parse
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m mononerf.bench", description=__doc__.split("\n\n")[0])
     p.add_argument(
@@ -674,7 +689,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--threads", type=count(1), default=None, help="torch intra-op threads (default: OMP_NUM_THREADS or all cores)")
     p.add_argument("--override", action="append", default=[], help="Hydra override, e.g. model.mpi_decoder.plane_chunk=8")
-    p.add_argument("--parts", default="train,inference,renderer,data", help="any of train, inference, renderer, data")
+    p.add_argument("--parts", type=parts_of(PARTS), default=",".join(PARTS), help=f"comma-separated, any of {', '.join(PARTS)}")
     p.add_argument("--data-batches", type=count(1), default=10, help="timed batches of the data benchmark")
     p.add_argument("--shards", type=Path, default=None, help="shards of the same data (default: convert into a temporary folder)")
     p.add_argument("--matmul-size", type=count(1), default=None, help="side of the reference matmul (CPU 2048, GPU 8192)")
@@ -746,12 +761,19 @@ def main(argv=None) -> dict:
         configs = [BenchConfig.parse(c) for c in args.configs.split(",") if c]
     except argparse.ArgumentTypeError as error:
         raise SystemExit(f"python -m mononerf.bench: --configs: {error}") from None
+    if args.json and not args.json.parent.is_dir():  # before the runs, not after them
+        raise SystemExit(f"python -m mononerf.bench: --json {args.json}: no such folder {args.json.parent}")
+    try:
+        device = torch.device(args.device)
+    except RuntimeError:
+        raise SystemExit(f"python -m mononerf.bench: --device {args.device}: not a device (cpu, cuda, cuda:N)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise SystemExit(f"python -m mononerf.bench: --device {args.device}: torch sees no CUDA GPU here")
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.memory_limit_gb:
         limit = int(args.memory_limit_gb * 2**30)
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-    device = torch.device(args.device)
     report = {
         "command": " ".join(["python -m mononerf.bench", *(argv if argv is not None else sys.argv[1:])]),
         "machine": machine(device),

@@ -266,6 +266,8 @@ def write_report(sweep_dir: Path) -> dict:
     if not sweep_dir.is_dir():
         raise FileNotFoundError(f"no such sweep folder: {sweep_dir}")
     jobs = find_jobs(sweep_dir)
+    if not jobs and not (sweep_dir / "multirun.yaml").is_file():
+        raise FileNotFoundError(f"{sweep_dir}: not a sweep folder (no multirun.yaml, no job folder with {RECORD_DIR}/overrides.yaml)")
     keys = swept_keys(sweep_dir, jobs)
     evaluated = {task for job in jobs for task in job.results}
     columns = [c for c in METRICS if c[0] in evaluated]
@@ -283,7 +285,11 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m mononerf.report", description=__doc__.splitlines()[0])
     parser.add_argument("sweep_dir", type=Path, help="folder of a multirun, e.g. outputs/train/multirun/planes")
     args = parser.parse_args(argv)
-    print(write_report(args.sweep_dir)["md"].read_text(), end="")
+    try:
+        report = write_report(args.sweep_dir)
+    except FileNotFoundError as err:  # names the folder: one line, not a traceback
+        raise SystemExit(f"error: {err}") from None
+    print(report["md"].read_text(), end="")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """The benchmark script runs end to end and reports every figure it promises (no timing asserted)."""
 
 import pytest
+import torch
 
 from mononerf import bench
 
@@ -52,6 +53,18 @@ def test_bad_configs_and_overrides_exit_with_their_message(capsys):
     with pytest.raises(SystemExit):
         bench.main(["--warmup", "-1"])
     assert "argument --warmup: must be a whole number of at least 0, got '-1'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        bench.main(["--parts", "train,bogus"])
+    assert "argument --parts: bogus: not one of train, inference, renderer, data" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="config '64x64x1x4': at least 2 planes"):
+        bench.main(["--configs", "64x64x1x4"])
+    with pytest.raises(SystemExit, match="--json /nonexistent/x.json: no such folder /nonexistent"):  # before any run
+        bench.main(["--configs", "64x64x8x4", "--json", "/nonexistent/x.json"])
+    with pytest.raises(SystemExit, match="--device tpu: not a device"):
+        bench.main(["--device", "tpu"])
+    if not torch.cuda.is_available():
+        with pytest.raises(SystemExit, match="--device cuda: torch sees no CUDA GPU here"):
+            bench.main(["--device", "cuda"])
 
 
 def test_missing_data_is_reported_with_the_other_figures_and_repeats_are_kept(tmp_path, capsys):

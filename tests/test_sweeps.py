@@ -150,6 +150,14 @@ def test_report_lists_failed_and_incomplete_jobs(tmp_path):
     assert {p: again[p].read_bytes() for p in ("md", "csv")} == before
 
 
+def test_report_refuses_what_is_no_sweep_folder(tmp_path):
+    with pytest.raises(SystemExit, match=f"error: no such sweep folder: {tmp_path / 'nowhere'}"):
+        report.main([str(tmp_path / "nowhere")])
+    with pytest.raises(SystemExit, match=f"error: {tmp_path}: not a sweep folder"):
+        report.main([str(tmp_path)])
+    assert not list(tmp_path.iterdir())  # no report written into it
+
+
 def run_train(args: list, tmp_path: Path):
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), "HYDRA_FULL_ERROR": "1"}
     proc = subprocess.run([sys.executable, "train.py", *args], cwd=ROOT, env=env, capture_output=True, text=True)

@@ -201,10 +201,14 @@ def test_scannet_split_file_pose_clips_native_depth(shared_data, tmp_path):
     assert sample["depth"].shape == (30, 1, 480, 640)
 
 
-def test_an_empty_seeded_scannet_split_says_how_to_name_its_scenes(shared_data):
+def test_an_empty_scannet_split_says_how_to_name_its_scenes(shared_data, tmp_path):
     dm = make(shared_data, kind="scannet", task="depth", image_size=(48, 64))  # one scene: the seeded split puts it in train
     with pytest.raises(DataConfigError, match=r"no depth samples for the test loader: the seeded split left no scene "
                                               r"for it; list the scenes in a file and pass data.split_files.test=<file>"):
+        dm.setup("test")
+    (tmp_path / "empty.txt").write_text("\n")
+    dm = make(shared_data, kind="scannet", task="depth", image_size=(48, 64), split_files={"test": str(tmp_path / "empty.txt")})
+    with pytest.raises(DataConfigError, match=r"no depth samples for the test loader: its split file .*empty.txt lists no scene"):
         dm.setup("test")
 
 

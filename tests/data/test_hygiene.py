@@ -43,13 +43,15 @@ def test_truncated_jpeg_is_an_error_naming_the_file(tmp_path, capfd):
     image = np.random.default_rng(0).integers(0, 256, (64, 64, 3), np.uint8)
     cv2.imwrite(str(path), image)
     assert read_rgb(path).shape == (64, 64, 3)
+    assert np.array_equal(decode_rgb(memoryview(path.read_bytes()), "shard/frame.jpg"), read_rgb(path))
     data = path.read_bytes()[: path.stat().st_size // 2]
     path.write_bytes(data)  # OpenCV would decode it with grey
     capfd.readouterr()
     with pytest.raises(FrameReadError, match=r"frame.jpg: truncated JPEG"):
         read_rgb(path)
-    with pytest.raises(FrameReadError, match=r"shard/frame.jpg: truncated JPEG"):
-        decode_rgb(data, "shard/frame.jpg")
+    for held in (data, memoryview(data)):  # bytes, or the memoryview a LitData shard gives
+        with pytest.raises(FrameReadError, match=r"shard/frame.jpg: truncated JPEG"):
+            decode_rgb(held, "shard/frame.jpg")
     assert capfd.readouterr().err == ""  # refused before decoding: no libjpeg warning besides the error
 
 

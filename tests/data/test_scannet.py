@@ -82,6 +82,15 @@ def test_malformed_pose_file_dropped_naming_file(scene_copy):
         read_matrix(scene_copy / "pose" / "6.txt")
 
 
+def test_poses_without_a_colour_frame_are_reported(scene_copy):
+    for index in (200, 201):  # exported frames whose colour file is missing on disk
+        shutil.copy(scene_copy / "pose" / "0.txt", scene_copy / "pose" / f"{index}.txt")
+    report = SplitReport("test")
+    with pytest.warns(DataWarning, match=r"dropping 2 frames without a colour frame \(pose/200.txt, pose/201.txt\)"):
+        sequence = load_scene(scene_copy, report)
+    assert len(sequence) == 100 and report.skipped_frames == {"without a colour frame": 2}
+
+
 @pytest.mark.parametrize(
     "intrinsics, problem",
     [

@@ -97,7 +97,7 @@ def test_not_a_shard_folder_is_a_clear_error(tmp_path, synthetic_root):
     with pytest.raises(FileNotFoundError, match="no meta.json"):
         ShardDataModule(str(tmp_path))
     (tmp_path / "junk.txt").write_text("x")
-    with pytest.raises(FileExistsError, match="not a shard folder"):
+    with pytest.raises(SystemExit, match="FileExistsError: .*not a shard folder"):
         convert_main(["--from", "re10k", "--root", str(synthetic_root), "--to", str(tmp_path)])
     (tmp_path / "meta.json").write_text(json.dumps({"format": "mononerf-clips-1", "complete": False}))
     with pytest.raises(ValueError, match="did not finish"):
@@ -111,3 +111,37 @@ def test_train_py_trains_from_shards(shards, tmp_path):
               "run_name=shards", "eval_tasks=[]")
     checkpoint = torch.load(tmp_path / "train" / "shards" / "checkpoints" / "last.ckpt", weights_only=False)
     assert checkpoint["global_step"] == 2
+
+
+def test_the_converter_stops_with_one_line_naming_the_problem(tmp_path, synthetic_root, capsys):
+    out = ["--to", str(tmp_path / "out")]
+    cases = [
+        (["--root", str(tmp_path / "nowhere")], r"FileNotFoundError: RealEstate10K split folder not found: .*nowhere"),
+        (["--root", str(synthetic_root), "--ratio", "2"], r"DataConfigError: ratio must be in \(0, 1\], got 2.0"),
+        (["--root", str(synthetic_root), "--split-file", f"train={tmp_path / 'none.txt'}"], r"--split-file train=.*none.txt: no such file"),
+    ]
+    for args, message in cases:
+        with pytest.raises(SystemExit, match=message):
+            convert_main(["--from", "re10k", *args, *out])
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(SystemExit, match="--to .*file: exists and is not a folder"):
+        convert_main(["--from", "re10k", "--root", str(synthetic_root), "--to", str(tmp_path / "file")])
+    for flag, value, least in (("--clip-length", "1", 2), ("--interval", "0", 1)):
+        with pytest.raises(SystemExit):  # argparse: usage and the error, exit status 2
+            convert_main(["--from", "re10k", "--root", str(synthetic_root), *out, flag, value])
+        assert f"must be an integer >= {least}, got '{value}'" in capsys.readouterr().err
+
+
+def test_jpeg_frames_decode_from_shards(shared_data, tmp_path):
+    """ScanNet and RealEstate10K frames are JPEGs, whose bytes LitData hands over as a memoryview."""
+    split = tmp_path / "scene.txt"
+    split.write_text("7scenes_redkitchen_scannet\n")
+    splits = {"train": str(split), "val": str(split)}
+    convert_main(["--from", "scannet", "--root", str(shared_data), "--to", str(tmp_path / "shards"),
+                  *(f"--split-file={role}={path}" for role, path in splits.items())])
+    folder = VideoDataModule(kind="scannet", root=str(shared_data), split_files=splits, image_size=SIZE, load_depth=False, num_workers=0)
+    folder.setup("fit")
+    expected = [folder.datasets["train"][i] for i in (0, 40)]
+    got = {key(s): s for s in ShardClips(tmp_path / "shards" / "train", SIZE)}
+    for sample in expected:
+        assert torch.equal(got[key(sample)]["images"], sample["images"])

@@ -171,3 +171,16 @@ def test_refuses_to_overwrite_a_foreign_folder(tmp_path):
     with pytest.raises(SystemExit, match="no generated set"):
         syn.generate(tmp_path, num_train=1, num_val=0, num_test=0, frames=6, size=16, workers=1)
     assert (tmp_path / "notes.txt").read_text() == "keep me"
+
+
+@pytest.mark.parametrize(
+    "flag, value, message",
+    [("--num-train", "0", "--num-train must be at least 1, got 0"), ("--num-test", "-1", "--num-test must be at least 0, got -1"),
+     ("--size", "-5", "--size must be at least 16, got -5"), ("--frames", "5", "--frames must be at least 6, got 5")],
+)
+def test_bad_generator_arguments_are_refused_before_writing(tmp_path, capsys, flag, value, message):
+    from datamodules.synthetic import main
+
+    with pytest.raises(SystemExit):
+        main(["--out", str(tmp_path / "out"), flag, value])
+    assert message in capsys.readouterr().err and not (tmp_path / "out").exists()
