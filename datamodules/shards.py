@@ -224,21 +224,6 @@ class ShardDataModule(L.LightningDataModule):
 
 
 # ------------------------------------------------------------------------------- command line
-def at_least(minimum: int):
-    """An argparse type: an integer >= ``minimum``."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = None
-        if value is None or value < minimum:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}")
-        return value
-
-    return parse
-
-
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m datamodules.convert",
@@ -247,15 +232,19 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--from", dest="kind", required=True, choices=("re10k", "scannet"), help="dataset layout")
     parser.add_argument("--root", required=True, help="dataset root (as data.root)")
     parser.add_argument("--to", dest="out", required=True, help="output folder of the shards")
-    parser.add_argument("--clip-length", type=at_least(2), default=3, help="frames per clip (>= 2)")
-    parser.add_argument("--interval", type=at_least(1), default=5, help="listed frames between clip frames (>= 1)")
+    parser.add_argument("--clip-length", type=int, default=3, help="frames per clip (>= 2)")
+    parser.add_argument("--interval", type=int, default=5, help="listed frames between clip frames (>= 1)")
     parser.add_argument("--ratio", type=float, default=1.0, help="fraction of training sequences kept")
     parser.add_argument("--val-fraction", type=float, default=0.05, help="held out as val without a val split")
     parser.add_argument("--split-file", action="append", default=[], metavar="ROLE=PATH", help="ScanNet scene lists")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--chunk-bytes", default="64MB", help="target chunk size")
     parser.add_argument("--workers", type=int, default=1, help="conversion processes")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    for flag, value, minimum in (("--clip-length", args.clip_length, 2), ("--interval", args.interval, 1), ("--workers", args.workers, 1)):
+        if value < minimum:
+            parser.error(f"{flag} must be at least {minimum}, got {value}")
+    return args
 
 
 def main(argv=None) -> dict:

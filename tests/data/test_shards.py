@@ -129,7 +129,7 @@ def test_the_converter_stops_with_one_line_naming_the_problem(tmp_path, syntheti
     for flag, value, least in (("--clip-length", "1", 2), ("--interval", "0", 1)):
         with pytest.raises(SystemExit):  # argparse: usage and the error, exit status 2
             convert_main(["--from", "re10k", "--root", str(synthetic_root), *out, flag, value])
-        assert f"must be an integer >= {least}, got '{value}'" in capsys.readouterr().err
+        assert f"{flag} must be at least {least}, got {value}" in capsys.readouterr().err
 
 
 def test_jpeg_frames_decode_from_shards(shared_data, tmp_path):
