@@ -34,7 +34,7 @@ def _require(ok: bool, message: str):
         raise ConfigError(message)
 
 
-def _integer(value, key: str, minimum: int, maximum: int | None = None) -> int:
+def check_integer(value, key: str, minimum: int, maximum: int | None = None) -> int:
     """``value`` as an integer in ``minimum..maximum``, else ``ConfigError`` naming ``key``."""
     allowed = f"an integer >= {minimum}" if maximum is None else f"in {minimum}..{maximum}"
     try:
@@ -48,15 +48,15 @@ def _integer(value, key: str, minimum: int, maximum: int | None = None) -> int:
 
 def validate_model(model: DictConfig):
     """Check the ``model`` group."""
-    planes = _integer(model.num_planes, "model.num_planes", 2)
-    _integer(model.get("max_bad_steps", 20), "model.max_bad_steps", 1)
+    planes = check_integer(model.num_planes, "model.num_planes", 2)
+    check_integer(model.get("max_bad_steps", 20), "model.max_bad_steps", 1)
     lo, hi = float(model.min_depth), float(model.max_depth)
     _require(0 < lo < hi, f"model.min_depth/max_depth must satisfy 0 < min_depth < max_depth, got {lo}/{hi}")
-    _integer(model.num_scales, "model.num_scales", 1, 4)
-    _integer(model.get("min_valid_planes", 1), "model.min_valid_planes", 1, planes)
+    check_integer(model.num_scales, "model.num_scales", 1, 4)
+    check_integer(model.get("min_valid_planes", 1), "model.min_valid_planes", 1, planes)
     chunk = model.get("mpi_decoder", {}).get("plane_chunk")
     if chunk is not None:
-        _integer(chunk, "model.mpi_decoder.plane_chunk", 1)
+        check_integer(chunk, "model.mpi_decoder.plane_chunk", 1)
 
 
 def validate_loss(loss: DictConfig):
@@ -79,7 +79,7 @@ def validate_loader_options(data: DictConfig | dict):
     """Check the integer options of the ``data`` group (``DATA_COUNTS``)."""
     for key, minimum in DATA_COUNTS:
         if data.get(key) is not None:
-            _integer(data[key], f"data.{key}", minimum)
+            check_integer(data[key], f"data.{key}", minimum)
 
 
 def validate_data(data: DictConfig):
@@ -120,7 +120,7 @@ def validate(cfg: DictConfig):
     for name, callback in (cfg.get("callbacks") or {}).items():
         for key, minimum in (("every_n_steps", 1), ("every_n_train_steps", 0)):  # 0: Lightning's "off"
             if callback is not None and callback.get(key) is not None:
-                _integer(callback[key], f"callbacks.{name}.{key}", minimum)
+                check_integer(callback[key], f"callbacks.{name}.{key}", minimum)
     if cfg.get("eval_tasks") and str(cfg.data.get("_target_", "")).endswith("ShardDataModule"):
         raise ConfigError(
             "eval_tasks needs a dataset folder to evaluate on, and data=shards holds training clips only: "

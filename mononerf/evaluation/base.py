@@ -20,12 +20,6 @@ def check_choice(key: str, value: Any, allowed: tuple) -> None:
         raise ConfigError(f"task.{key} must be one of {', '.join(map(_yaml, allowed))}; got {value!r}")
 
 
-def check_count(key: str, value: Any) -> None:
-    """``ConfigError`` naming ``task.<key>`` unless ``value`` is an integer >= 0."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ConfigError(f"task.{key} must be an integer >= 0; got {value!r}")
-
-
 def check_depth_range(min_depth: Any, max_depth: Any) -> None:
     """``ConfigError`` unless 0 < ``min_depth`` < ``max_depth`` < inf (``task.min_depth``/``max_depth``)."""
     numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (min_depth, max_depth))

@@ -19,7 +19,8 @@ import torch
 from torchvision.utils import make_grid
 
 from mononerf.evaluation import io
-from mononerf.evaluation.base import Evaluation, check_choice, check_count
+from mononerf.config import check_integer
+from mononerf.evaluation.base import Evaluation, check_choice
 from mononerf.geometry.poses import relative_pose
 from mononerf.metrics.depth import resize_to
 from mononerf.metrics.nvs import NVSMetrics
@@ -67,7 +68,7 @@ class NVSEvaluation(Evaluation):
     def check_options(pose_scale="predicted", lpips_net="vgg", grid_items=8, **_) -> None:
         check_choice("pose_scale", pose_scale, ("predicted", "depth", "none"))
         check_choice("lpips_net", lpips_net, ("vgg", "alex", None))
-        check_count("grid_items", grid_items)
+        check_integer(grid_items, "task.grid_items", 0)
 
     def __init__(
         self,

@@ -16,7 +16,8 @@ import torch
 from matplotlib.figure import Figure
 
 from mononerf.evaluation import io
-from mononerf.evaluation.base import Evaluation, check_choice, check_count
+from mononerf.config import check_integer
+from mononerf.evaluation.base import Evaluation, check_choice
 from mononerf.metrics.trajectory import (
     ATE_NAMES,
     StepCorrelation,
@@ -63,7 +64,7 @@ class PoseEvaluation(Evaluation):
     def check_options(align="sim3", convention="centers", max_plots=10, **_) -> None:
         check_choice("align", align, ("sim3", "se3", "none"))
         check_choice("convention", convention, ("centers", "w2c_translation"))
-        check_count("max_plots", max_plots)
+        check_integer(max_plots, "task.max_plots", 0)
 
     def __init__(
         self,

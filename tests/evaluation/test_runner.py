@@ -75,7 +75,7 @@ def test_exactly_one_source_of_predictions(tmp_path):
         ("depth", "task.crop=[10,5,0,8]", "task.crop must be auto, null or [top, bottom, left, right] pixels"),
         ("pose", "task.align=foo", "task.align must be one of sim3, se3, none; got 'foo'"),
         ("pose", "task.convention=foo", "task.convention must be one of centers, w2c_translation; got 'foo'"),
-        ("pose", "task.max_plots=-1", "task.max_plots must be an integer >= 0; got -1"),
+        ("pose", "task.max_plots=-1", "task.max_plots must be an integer >= 0, got -1"),
         ("nvs", "task.pose_scale=foo", "task.pose_scale must be one of predicted, depth, none; got 'foo'"),
         ("nvs", "task.lpips_net=foo", "task.lpips_net must be one of vgg, alex, null; got 'foo'"),
         ("depth", "data.eval_batch_size=0", "data.eval_batch_size must be an integer >= 1, got 0"),
