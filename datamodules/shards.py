@@ -23,6 +23,7 @@ clip (``frames_sample`` builds both).
 
 import argparse
 import json
+import math
 import warnings
 from functools import partial
 from pathlib import Path
@@ -76,7 +77,7 @@ def _record(index: int, dataset: ClipDataset):
         yield record
 
 
-def convert(datamodule, out: str | Path, chunk_bytes: str = "64MB", num_workers: int = 1) -> dict:
+def convert(datamodule, out: str | Path, chunk_bytes: int | str = "64MB", num_workers: int = 1) -> dict:
     """Pack the train and val clips of ``datamodule`` (a ``VideoDataModule``) into ``out``.
 
     Returns (and writes to ``<out>/meta.json``) the clip counts and the sampling options.
@@ -224,6 +225,22 @@ class ShardDataModule(L.LightningDataModule):
 
 
 # ------------------------------------------------------------------------------- command line
+BYTE_UNITS = {"": 1, "b": 1, "k": 10**3, "kb": 10**3, "m": 10**6, "mb": 10**6, "g": 10**9, "gb": 10**9, "t": 10**12, "tb": 10**12}
+
+
+def parse_bytes(text: str) -> int | None:
+    """``64MB``, ``512k``, ``1.5GB`` or ``1000000`` as a positive number of bytes (decimal units,
+    as LitData reads them), or None. LitData's own parser is private and fails only once
+    conversion has started."""
+    number = text.strip().lower().rstrip("bkmgt")
+    unit = text.strip().lower()[len(number):]
+    try:
+        value = float(number) * BYTE_UNITS[unit]
+    except (ValueError, KeyError):
+        return None
+    return int(value) if value >= 1 and math.isfinite(value) else None
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m datamodules.convert",
@@ -244,6 +261,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     for flag, value, minimum in (("--clip-length", args.clip_length, 2), ("--interval", args.interval, 1), ("--workers", args.workers, 1)):
         if value < minimum:
             parser.error(f"{flag} must be at least {minimum}, got {value}")
+    chunk_bytes = parse_bytes(args.chunk_bytes)
+    if chunk_bytes is None:
+        parser.error(f"--chunk-bytes must be a size such as 64MB, 512KB or 1000000 (bytes), got {args.chunk_bytes!r}")
+    args.chunk_bytes = chunk_bytes
     return args
 
 

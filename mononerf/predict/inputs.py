@@ -155,8 +155,8 @@ def read_frames(
         if source_hw is None:
             source_hw = pixels.shape[:2]
         elif pixels.shape[:2] != source_hw:
-            raise PredictError(f"input={path}: {name} is {pixels.shape[1]}x{pixels.shape[0]}, "
-                               f"the first frame {source_hw[1]}x{source_hw[0]}; frames must share one size")
+            raise PredictError(f"input={path}: {name} is {pixels.shape[0]}x{pixels.shape[1]}, "
+                               f"the first frame {source_hw[0]}x{source_hw[1]}; frames must share one size")
         images.append(fit_image(np.ascontiguousarray(pixels[..., :3]), crop_box(*source_hw, size, resize), size))
         names.append(name)
         stamps.append(index / rate)

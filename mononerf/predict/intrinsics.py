@@ -110,7 +110,7 @@ def choose_intrinsics(
     elif camera_file is not None:
         check_plausible(f"camera_file={camera_file}", (fx, fy, cx, cy), source_hw,
                         "normalised intrinsics: fx, cx divided by the width, fy, cy by the height")
-    return norm, f"{origin}: fx={fx:.1f} fy={fy:.1f} cx={cx:.1f} cy={cy:.1f} px at {width}x{height}"
+    return norm, f"{origin}: fx={fx:.1f} fy={fy:.1f} cx={cx:.1f} cy={cy:.1f} px at {height}x{width}"
 
 
 def check_plausible(where: str, pixels: tuple[float, float, float, float], source_hw: tuple[int, int], units: str) -> None:
@@ -121,13 +121,13 @@ def check_plausible(where: str, pixels: tuple[float, float, float, float], sourc
     height, width = source_hw
     if not (0 <= cx <= width and 0 <= cy <= height):
         raise PredictError(f"{where}: the principal point cx={cx:.1f} cy={cy:.1f} px lies outside the "
-                           f"{width}x{height} input image (expected {units})")
+                           f"{height}x{width} input image (expected {units})")
     low, high = FOV_RANGE_DEG
     for axis, focal, extent in (("horizontal", fx, width), ("vertical", fy, height)):
         fov = math.degrees(2 * math.atan(extent / (2 * focal)))
         if not low <= fov <= high:
             raise PredictError(f"{where}: a focal length of {focal:.1f} px gives a {fov:.2f} deg {axis} field of view "
-                               f"of the {width}x{height} input, outside {low}..{high} deg (expected {units})")
+                               f"of the {height}x{width} input, outside {low}..{high} deg (expected {units})")
 
 
 def working_K(norm: np.ndarray, source_hw: tuple[int, int], box: Box, size: tuple[int, int]) -> torch.Tensor:

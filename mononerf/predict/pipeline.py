@@ -149,12 +149,12 @@ def predict(cfg: DictConfig, on_accepted: Callable[[], object] | None = None) ->
     module, model = loaded.module, loaded.module.model
     height, width = loaded.size
     origin = "the checkpoint" if loaded.size_from_checkpoint else "size="
-    say(f"model: {cfg.ckpt_path} ({model.num_planes} planes), working resolution {width}x{height} from {origin}")
+    say(f"model: {cfg.ckpt_path} ({model.num_planes} planes), working resolution {height}x{width} from {origin}")
 
     frames = read_frames(cfg.input, loaded.size, loaded.resize, cfg.fps, cfg.max_frames, cfg.input_fps, track)
     count, images = len(frames.images), frames.images
     source_h, source_w = frames.source_hw
-    say(f"input: {cfg.input} ({frames.kind}, {source_w}x{source_h}), {count} frame(s) kept")
+    say(f"input: {cfg.input} ({frames.kind}, {source_h}x{source_w}), {count} frame(s) kept")
     frame = check_frames(cfg, count, frames.kind)
     norm, intrinsics_origin = choose_intrinsics(cfg.intrinsics, cfg.camera_file, cfg.fov_deg, frames.source_hw)
     say(f"intrinsics: {intrinsics_origin}")

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from datamodules.datamodule import VideoDataModule
-from datamodules.shards import ShardClips, ShardDataModule, main as convert_main
+from datamodules.shards import ShardClips, ShardDataModule, main as convert_main, parse_bytes
 
 SIZE = (32, 32)
 
@@ -130,6 +130,16 @@ def test_the_converter_stops_with_one_line_naming_the_problem(tmp_path, syntheti
         with pytest.raises(SystemExit):  # argparse: usage and the error, exit status 2
             convert_main(["--from", "re10k", "--root", str(synthetic_root), *out, flag, value])
         assert f"{flag} must be at least {least}, got {value}" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        convert_main(["--from", "re10k", "--root", str(synthetic_root), *out, "--chunk-bytes", "lots"])
+    assert "--chunk-bytes must be a size such as 64MB" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text, expected", [("64MB", 64 * 10**6), ("512k", 512_000), ("1.5GB", 1_500_000_000),
+                                            ("1000000", 10**6), ("64 mb", 64 * 10**6), ("lots", None), ("0", None),
+                                            ("-5MB", None), ("MB", None), ("inf", None), ("2mbb", None)])
+def test_chunk_sizes_are_read_as_litdata_reads_them(text, expected):
+    assert parse_bytes(text) == expected
 
 
 def test_jpeg_frames_decode_from_shards(shared_data, tmp_path):

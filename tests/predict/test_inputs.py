@@ -118,7 +118,7 @@ def test_wrong_intrinsics_format(value):
     "value, problem",
     [
         ("1.2,1.6,272,184", "1.2 px gives a 179.49 deg horizontal field of view"),  # normalised focals, pixel centre
-        ("500,500,-270,180", "principal point cx=-270.0 cy=180.0 px lies outside the 540x360"),
+        ("500,500,-270,180", "principal point cx=-270.0 cy=180.0 px lies outside the 360x540"),
         ("1400,1400,960,540", "principal point cx=960.0 cy=540.0 px lies outside"),  # another camera's pixels
         ("100000,100000,270,180", "0.31 deg horizontal field of view"),
     ],
