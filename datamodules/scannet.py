@@ -11,7 +11,9 @@ Any folder of the root with ``color/`` and ``pose/`` is a scene; other folders a
 Frames are sorted by their index; files not named ``<int>.<ext>`` are ignored. Frames without a
 pose file, with a malformed one, or whose pose holds inf/NaN (tracking failures) or is not rigid
 are dropped with one ``DataWarning`` per scene and reason; a scene whose intrinsics are malformed
-or non-positive, or whose first frame cannot be read, is skipped with a ``DataWarning``. GT depth
+or non-positive, or none of whose first ``SIZE_PROBES`` frames can be read (they give the colour
+resolution K is normalised by), is skipped with a ``DataWarning``; an unreadable frame of a kept
+scene is handled when a clip reads it, like any corrupt frame. GT depth
 is assumed registered to the colour frame with the same field of view (true of SensReader
 exports), so it is cropped and resized like the colour frame. Timestamps are ``i / fps``.
 """
@@ -26,6 +28,7 @@ from datamodules.image_io import read_rgb
 from datamodules.sequence import FileSequence, SplitReport, keep_valid_cameras, warn_dropped
 
 COLOR_EXTENSIONS = (".jpg", ".jpeg", ".png")
+SIZE_PROBES = 10  # frames tried in order for the colour resolution
 
 
 def find_scenes(root: str | Path) -> list[str]:
@@ -86,10 +89,21 @@ def _read_poses(scene_dir: Path, indices: list[int], report: SplitReport) -> tup
     return kept, poses
 
 
-def _normalised_intrinsics(scene_dir: Path, first_frame: Path) -> np.ndarray:
-    """(fx/W, fy/H, cx/W, cy/H) of the scene's colour camera; raises ``DatasetFormatError``
-    (missing or malformed file, non-finite values, non-positive focal lengths) or ``FrameReadError``
-    (first frame unreadable)."""
+def _colour_size(frames: list[Path]) -> tuple[int, int]:
+    """(H, W) of the first readable of ``frames[:SIZE_PROBES]``; ``FrameReadError`` when none is."""
+    problems = []
+    for frame in frames[:SIZE_PROBES]:
+        try:
+            return read_rgb(frame).shape[:2]
+        except FrameReadError as err:
+            problems.append(err)
+    raise FrameReadError(f"none of its first {len(problems)} colour frames can be read ({problems[-1] if problems else 'no frames'})")
+
+
+def _normalised_intrinsics(scene_dir: Path, frames: list[Path]) -> np.ndarray:
+    """(fx/W, fy/H, cx/W, cy/H) of the scene's colour camera, at the resolution of its first
+    readable frame; raises ``DatasetFormatError`` (missing or malformed file, non-finite values,
+    non-positive focal lengths) or ``FrameReadError`` (``_colour_size``)."""
     path = scene_dir / "intrinsic" / "intrinsic_color.txt"
     if not path.is_file():
         raise format_error(path, None, "no such file")
@@ -98,7 +112,7 @@ def _normalised_intrinsics(scene_dir: Path, first_frame: Path) -> np.ndarray:
         raise format_error(path, None, f"non-finite values in the intrinsics {K.tolist()}")
     if not (K[0, 0] > 0 and K[1, 1] > 0):
         raise format_error(path, None, f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
-    height, width = read_rgb(first_frame).shape[:2]
+    height, width = _colour_size(frames)
     return np.array([K[0, 0] / width, K[1, 1] / height, K[0, 2] / width, K[1, 2] / height])
 
 
@@ -123,10 +137,10 @@ def load_scene(
         report.skipped_sequences["without a frame with a valid pose"] += 1
         return None
     try:
-        normalised = _normalised_intrinsics(scene_dir, colors[indices[0]])
+        normalised = _normalised_intrinsics(scene_dir, [colors[index] for index in indices])
     except (DatasetFormatError, FrameReadError) as err:
         warnings.warn(f"ScanNet: skipping scene {scene_dir.name}: {err}", DataWarning, stacklevel=2)
-        report.skipped_sequences["with an unreadable camera or first frame"] += 1
+        report.skipped_sequences["with an unreadable camera or first frames"] += 1
         return None
     return FileSequence(
         name=scene_dir.name,

@@ -9,7 +9,7 @@ import torch
 
 from datamodules.clips import Clip
 from datamodules.dataset import ClipDataset
-from datamodules.errors import DatasetFormatError, DataWarning
+from datamodules.errors import DatasetFormatError, DataWarning, FrameReadError
 from datamodules.scannet import find_scenes, load_scene, read_matrix
 from datamodules.sequence import SplitReport
 
@@ -108,21 +108,25 @@ def test_unusable_intrinsics_skip_the_scene_naming_the_file(scene_copy, intrinsi
     report = SplitReport("test")
     with pytest.warns(DataWarning, match=rf"skipping scene scene0000_00: .*intrinsic_color.txt: {problem}"):
         assert load_scene(scene_copy, report) is None
-    assert report.skipped_sequences == {"with an unreadable camera or first frame": 1}
+    assert report.skipped_sequences == {"with an unreadable camera or first frames": 1}
+
+
+def write_scene(scene, frames: int, colour_hw=(97, 130)):
+    """A ScanNet-layout scene of ``frames`` grey colour frames, identity poses and K = 117 px."""
+    for folder in ("color", "pose", "intrinsic"):
+        (scene / folder).mkdir(parents=True)
+    for index in range(frames):
+        cv2.imwrite(str(scene / "color" / f"{index}.jpg"), np.full((*colour_hw, 3), 128, np.uint8))
+        np.savetxt(scene / "pose" / f"{index}.txt", np.eye(4))
+    np.savetxt(scene / "intrinsic" / "intrinsic_color.txt", [[117.0, 0, 64.8, 0], [0, 117.0, 48.4, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    return scene
 
 
 def test_colour_and_depth_resolutions_differ(tmp_path):
     """Like real ScanNet (colour 1296x968, depth 640x480): K follows the colour resolution."""
-    scene = tmp_path / "scene"
-    for folder in ("color", "depth", "pose", "intrinsic"):
-        (scene / folder).mkdir(parents=True)
-    cv2.imwrite(str(scene / "color" / "0.jpg"), np.full((97, 130, 3), 128, np.uint8))
+    scene = write_scene(tmp_path / "scene", 1, colour_hw=(97, 130))
+    (scene / "depth").mkdir()
     cv2.imwrite(str(scene / "depth" / "0.png"), np.full((48, 64), 1234, np.uint16))
-    np.savetxt(scene / "pose" / "0.txt", np.eye(4))
-    np.savetxt(
-        scene / "intrinsic" / "intrinsic_color.txt",
-        [[117.0, 0, 64.8, 0], [0, 117.0, 48.4, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
-    )
     np.savetxt(
         scene / "intrinsic" / "intrinsic_depth.txt",
         [[57.8, 0, 31.9, 0], [0, 57.8, 24.0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
@@ -135,3 +139,25 @@ def test_colour_and_depth_resolutions_differ(tmp_path):
     )
     assert sample["images"].shape == (1, 3, 48, 64) and sample["depth"].shape == (1, 1, 48, 64)
     np.testing.assert_allclose(sample["depth"].numpy(), 1.234, rtol=1e-6)
+
+
+def test_an_unreadable_first_frame_keeps_the_scene_and_only_that_frame_fails(tmp_path):
+    scene = write_scene(tmp_path / "scene", 12)
+    (scene / "color" / "0.jpg").write_bytes(b"not a jpeg")
+    sequence = load_scene(scene, SplitReport("train"))
+    assert len(sequence) == 12
+    np.testing.assert_allclose(sequence.intrinsics[0], [117 / 130, 117 / 97, 64.8 / 130, 48.4 / 97])  # from frame 1
+    dataset = ClipDataset([sequence], [Clip(0, (0,), 0), Clip(0, (1,), 0)], (48, 64))
+    assert dataset[1]["images"].shape == (1, 3, 48, 64)
+    with pytest.raises(FrameReadError, match=r"0\.jpg"):
+        dataset[0]
+
+
+def test_a_scene_whose_first_frames_are_all_unreadable_is_skipped(tmp_path):
+    scene = write_scene(tmp_path / "scene", 12)
+    for index in range(10):
+        (scene / "color" / f"{index}.jpg").write_bytes(b"")
+    report = SplitReport("train")
+    with pytest.warns(DataWarning, match=r"skipping scene scene: none of its first 10 colour frames can be read \(.*9\.jpg"):
+        assert load_scene(scene, report) is None
+    assert report.skipped_sequences == {"with an unreadable camera or first frames": 1}
