@@ -75,8 +75,9 @@ class VideoDataModule(L.LightningDataModule):
         nvs_gap, nvs_stride: target offset and source step of NVS pairs; nvs_pair_list: a
             MINE JSON-lines or SynSin text pair list used instead; nvs_target_key: its JSON key.
         depth_stride: keep every n-th frame with GT depth for the depth task.
-        depth_units: depth file value per metre (ScanNet / NYU PNG). fps: frame rate of
-            ScanNet / NYU frame indices for timestamps.
+        depth_units: value per metre of the GT depth PNGs (RealEstate10K layout, ScanNet, NYU PNG
+            folder; the NYU ``.mat`` holds metres). fps: frame rate of ScanNet / NYU frame indices
+            for timestamps (RealEstate10K timestamps come from its camera files).
         batch_size: training batch; eval_batch_size: val / test batch.
         num_workers: DataLoader workers. seed: splits, ratio and training shuffle order.
     """
@@ -149,7 +150,7 @@ class VideoDataModule(L.LightningDataModule):
         if folder not in self._folders:
             report = SplitReport(folder)
             names = self.layout.sequence_names(folder)
-            self._folders[folder] = re10k.load_sequences(self.layout, folder, names, report), report
+            self._folders[folder] = re10k.load_sequences(self.layout, folder, names, report, self.hparams.depth_units), report
         sequences, report = self._folders[folder]
         return sequences, copy.deepcopy(report)
 

@@ -28,7 +28,6 @@ from datamodules.sequence import FileSequence, SplitReport, keep_valid_cameras
 
 FIELDS_PER_LINE = 19
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg")
-DEPTH_UNITS = 1000.0  # GT depth files hold millimetres
 
 
 @dataclass(frozen=True)
@@ -174,9 +173,11 @@ def _files_by_stem(folder: Path, extensions: tuple[str, ...]) -> dict[str, str]:
     return found
 
 
-def load_sequence(layout: Re10kLayout, split: str, name: str, report: SplitReport) -> FileSequence | None:
-    """Index one sequence; None (recorded in ``report``) when its camera file is malformed or
-    none of its frames with a usable camera is on disk."""
+def load_sequence(
+    layout: Re10kLayout, split: str, name: str, report: SplitReport, depth_units: float = 1000.0
+) -> FileSequence | None:
+    """Index one sequence (GT depth files holding ``depth_units`` per metre); None (recorded in
+    ``report``) when its camera file is malformed or none of its frames with a usable camera is on disk."""
     camera_path = layout.cameras_root / split / f"{name}.txt"
     try:
         cameras = parse_camera_file(camera_path)
@@ -217,15 +218,15 @@ def load_sequence(layout: Re10kLayout, split: str, name: str, report: SplitRepor
         c2w=c2w[keep],
         image_paths=[images[frame_id] for frame_id in frame_ids],
         depth_paths=[depths.get(frame_id) for frame_id in frame_ids],
-        depth_units=DEPTH_UNITS,
+        depth_units=depth_units,
     )
 
 
 def load_sequences(
-    layout: Re10kLayout, split: str, names: list[str], report: SplitReport
+    layout: Re10kLayout, split: str, names: list[str], report: SplitReport, depth_units: float = 1000.0
 ) -> list[FileSequence]:
     """Index the named sequences of ``split``, dropping those without frames on disk."""
-    loaded = (load_sequence(layout, split, name, report) for name in names)
+    loaded = (load_sequence(layout, split, name, report, depth_units) for name in names)
     return [sequence for sequence in loaded if sequence is not None]
 
 

@@ -9,9 +9,7 @@ depth_root: null         # default <root>/depth
 train_split: train
 val_split: val           # without this folder, val_fraction of the train sequences is held out
 test_split: test
-split_files: {}
 val_fraction: 0.05
-test_fraction: 0.0
 image_size: [256, 256]   # [H, W]
 resize: squash           # squash | crop (centre crop to W/H, then resize)
 depth_size: working      # working (nearest-resized to image_size) | native (GT file resolution)
@@ -31,8 +29,7 @@ nvs_stride: 1
 nvs_pair_list: null      # MINE JSON-lines or SynSin text pair list (replaces nvs_gap / nvs_stride)
 nvs_target_key: tgt_img_obj_5_frames
 depth_stride: 1
-depth_units: 1000.0
-fps: 30.0
+depth_units: 1000.0      # GT depth PNG value per metre (1000: millimetres)
 batch_size: 4
 eval_batch_size: 1
 num_workers: 8

@@ -46,6 +46,12 @@ def test_fit_batches_shapes_dtypes_and_held_out_val(tiny_re10k):
     assert "held out as val" in dm.summary() and "train (train; train samples): 3 sequences" in dm.summary()
 
 
+def test_depth_units_scale_the_re10k_gt_depth(tiny_re10k):
+    dm = make(tiny_re10k, depth_units=5000.0)  # TUM-style PNGs: 5000 per metre
+    dm.setup("fit")
+    assert torch.allclose(next(iter(dm.train_dataloader()))["depth"], torch.tensor(2.5 * 1000 / 5000))
+
+
 def clip_keys(batches) -> list[tuple[str, str]]:
     """(sequence, first frame id) of every sample of the batches, in loader order."""
     return [(seq, ids[0]) for b in batches for seq, ids in zip(b["sequence"], b["frame_ids"], strict=True)]
