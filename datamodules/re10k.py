@@ -26,7 +26,7 @@ import numpy as np
 from datamodules.errors import DatasetFormatError, DataWarning, format_error
 from datamodules.sequence import FileSequence, SplitReport, keep_valid_cameras
 
-FIELDS_PER_LINE = 19
+FIELDS_PER_LINE = 19  # timestamp fx fy cx cy 0 0 + 12 numbers of the 3x4 world-to-camera matrix
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg")
 
 

@@ -11,10 +11,11 @@ from typing import Literal, Optional
 
 import torch
 
+from datamodules.nyu import NYU_SIZE
 from mononerf.evaluation import io
 from mononerf.config import ConfigError
 from mononerf.evaluation.base import Evaluation, check_choice, check_depth_range
-from mononerf.metrics.depth import METRIC_NAMES, NYU_EIGEN_CROP, NYU_FRAME_HW, DepthMetrics, resize_to
+from mononerf.metrics.depth import METRIC_NAMES, NYU_EIGEN_CROP, DepthMetrics, resize_to
 
 
 def gt_depths(batch: dict) -> list[torch.Tensor]:
@@ -80,7 +81,7 @@ class DepthEvaluation(Evaluation):
                 for seq, frame, gt in zip(batch["sequence"], frames, gts)
             ]
         for pred, gt, seq, frame in zip(preds, gts, batch["sequence"], frames):
-            if self.metrics.crop == NYU_EIGEN_CROP and tuple(gt.shape[-2:]) != NYU_FRAME_HW:
+            if self.metrics.crop == NYU_EIGEN_CROP and tuple(gt.shape[-2:]) != NYU_SIZE:
                 raise ConfigError(
                     f"{seq}/{frame}: the NYU Eigen crop is defined on the 480x640 frame, the GT depth is "
                     f"{gt.shape[-2]}x{gt.shape[-1]}: evaluate with data.depth_size=native and data.resize=squash"

@@ -98,7 +98,7 @@ class RNGStateCheckpoint(pl.Callback):
         self._outside_validation = None
 
     def state_dict(self) -> dict:
-        # NumPy's key array as a tensor: checkpoints then load with torch.load(weights_only=True)
+        # NumPy's key array as a tensor: checkpoints then load with torch.load(weights_only=True), as read_checkpoint does
         state = _collect_rng_states()
         kind, keys, *rest = state["numpy"]
         return {**state, "numpy": (kind, torch.from_numpy(keys.astype(np.int64)), *rest)}

@@ -7,6 +7,7 @@ job killed during it leaves a truncated ``last.ckpt``. Here the temporary file s
 target, so the rename is atomic. Remote URLs keep Lightning's behaviour.
 """
 
+import pickle
 from pathlib import Path
 from typing import Any, Optional
 
@@ -41,7 +42,10 @@ def read_checkpoint(path: str | Path) -> dict:
     if not path.is_file():
         raise CheckpointError(f"ckpt_path={path}: no such checkpoint file")
     try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True, mmap=True)  # no arbitrary unpickling
+    except pickle.UnpicklingError:
+        raise CheckpointError(f"ckpt_path={path}: holds objects other than tensors and plain values, "
+                              "which are not loaded (not a train.py checkpoint)") from None
     except Exception as err:  # torch reports truncated or foreign files with several exception types
         raise CheckpointError(f"ckpt_path={path}: not a readable checkpoint ({type(err).__name__})") from None
     hparams = checkpoint.get("hyper_parameters") if isinstance(checkpoint, dict) else None

@@ -22,7 +22,6 @@ METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "a1", "a2", "a
 
 # Eigen crop of the 480×640 NYU Depth v2 frames, (top, bottom, left, right): rows 45:471, cols 41:601.
 NYU_EIGEN_CROP = (45, 471, 41, 601)
-NYU_FRAME_HW = (480, 640)
 
 
 def resize_to(pred: torch.Tensor, gt_hw: tuple[int, int]) -> torch.Tensor:

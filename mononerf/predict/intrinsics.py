@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from datamodules.re10k import FIELDS_PER_LINE
 from datamodules.transforms import Box, pixel_intrinsics
 from mononerf.predict.errors import PredictError
 
-CAMERA_LINE_FIELDS = 19  # timestamp fx fy cx cy 0 0 + 12 numbers of the 3x4 world-to-camera matrix
 FOV_RANGE_DEG = (1.0, 170.0)  # fields of view a pinhole camera of the input can have
 
 
@@ -43,7 +43,7 @@ def _is_number(text: str) -> bool:
 
 
 def camera_file_intrinsics(path: str | Path) -> np.ndarray:
-    """Normalised intrinsics of the first camera line (of ``CAMERA_LINE_FIELDS`` fields) of a
+    """Normalised intrinsics of the first camera line (of ``FIELDS_PER_LINE`` fields) of a
     RealEstate10K camera file (or of a file holding camera lines only); a line of numbers only with
     another count is refused, not passed over."""
     path = Path(path)
@@ -59,9 +59,9 @@ def camera_file_intrinsics(path: str | Path) -> np.ndarray:
         fields = line.split()
         if not fields or not _is_number(fields[0]):  # blank, or the video URL of the first line
             continue
-        if len(fields) != CAMERA_LINE_FIELDS:
+        if len(fields) != FIELDS_PER_LINE:
             if all(map(_is_number, fields)):
-                raise PredictError(f"camera_file={path}:{number}: a camera line has {CAMERA_LINE_FIELDS} numbers "
+                raise PredictError(f"camera_file={path}:{number}: a camera line has {FIELDS_PER_LINE} numbers "
                                    f"('timestamp fx fy cx cy 0 0' + 12 pose numbers), got {len(fields)}")
             continue  # text
         try:
@@ -80,10 +80,7 @@ def camera_file_intrinsics(path: str | Path) -> np.ndarray:
 
 def fov_intrinsics(fov_deg: float, source_hw: tuple[int, int]) -> np.ndarray:
     """Normalised intrinsics of a camera with horizontal field of view ``fov_deg``, square pixels
-    and the principal point at the image centre."""
-    low, high = FOV_RANGE_DEG
-    if not low <= fov_deg <= high:
-        raise PredictError(f"fov_deg={fov_deg:g}: must be in {low:g}..{high:g} degrees")
+    and the principal point at the image centre (``fov_deg`` checked by predict's options)."""
     height, width = source_hw
     fx = 0.5 / math.tan(math.radians(fov_deg) / 2)
     return np.array([fx, fx * width / height, 0.5, 0.5], dtype=np.float64)

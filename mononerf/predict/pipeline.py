@@ -30,7 +30,7 @@ from mononerf.predict.checkpoint import load_checkpoint
 from mononerf.predict.errors import PredictError
 from mononerf.predict.finetune import finetune
 from mononerf.predict.inputs import read_frames
-from mononerf.predict.intrinsics import choose_intrinsics, working_K
+from mononerf.predict.intrinsics import FOV_RANGE_DEG, choose_intrinsics, working_K
 from mononerf.predict.viewer import export_viewer
 
 MIN_POSE_FRAMES = 3
@@ -63,7 +63,7 @@ OPTION_RULES = {  # key: (test of the value, what it must be)
     "input_fps": (lambda v: v is None or (_number(v) and v > 0), "a positive frame rate or null"),
     "max_frames": (lambda v: v is None or (_integer(v) and v >= 1), "a positive integer or null"),
     "frame": (lambda v: v is None or (_integer(v) and v >= 0), "a kept-frame index (an integer >= 0) or null"),
-    "fov_deg": (lambda v: _number(v) and 0 < v < 180, "in (0, 180) degrees"),
+    "fov_deg": (lambda v: _number(v) and FOV_RANGE_DEG[0] <= v <= FOV_RANGE_DEG[1], "in {:g}..{:g} degrees".format(*FOV_RANGE_DEG)),
     "path": (lambda v: v in PATHS, f"one of {', '.join(PATHS)}"),
     "path_frames": (lambda v: _integer(v) and v >= 2, "an integer >= 2"),
     "path_scale": (lambda v: _number(v) and v > 0, "a positive number"),

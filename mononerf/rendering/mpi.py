@@ -225,8 +225,9 @@ def warp_composite_fused(
 def source_transmittance(mpi: MPI) -> torch.Tensor:
     """Transmittance ``A_i = exp(−Σ_{j<i} σ_j δ_j)`` in front of each plane along the source optical axis.
 
-    δ is the depth gap between planes (the ray-length factor ‖K⁻¹x‖ ≤ 1.2 at the corners of a 70°
-    view is ignored: the result only weights a colour blend). Returns (B, D, 1, H, W).
+    δ is the depth gap between planes: the ray-length factor ‖K⁻¹x‖ of off-axis source pixels (up
+    to 1.41 at the corners of a square 70° view) is left out, as the result only weights a colour
+    blend. Returns (B, D, 1, H, W).
     """
     depth = 1.0 / mpi.disparity
     deltas = [*(depth[:, 1:] - depth[:, :-1]).view(*depth.shape[:1], -1, 1, 1, 1).unbind(1), LAST_DELTA]

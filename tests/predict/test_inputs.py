@@ -157,9 +157,6 @@ def test_camera_file_and_field_of_view(shared_data):
     K = pixel_intrinsics(guess, (360, 540), (0, 0, 360, 540), (360, 540))
     assert K[0, 0] == pytest.approx(270 / math.tan(math.radians(30))) and K[1, 1] == pytest.approx(K[0, 0])
     assert "60 deg" in choose_intrinsics(None, None, 60, (360, 540))[1]
-    for fov in (0.5, 175):  # FOV_RANGE_DEG, as for given intrinsics
-        with pytest.raises(PredictError, match=f"fov_deg={fov}: must be in 1..170 degrees"):
-            choose_intrinsics(None, None, fov, (360, 540))
     with pytest.raises(PredictError, match="not both"):
         choose_intrinsics("1,1,0.5,0.5", camera_file, 60, (360, 540))
     with pytest.raises(PredictError, match="no RealEstate10K camera line"):

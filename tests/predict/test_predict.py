@@ -103,6 +103,8 @@ def test_bad_input_raises_one_line(tmp_path, tiny_checkpoint, scene_frames, scen
     checkpoint["hyper_parameters"]["net"]["depth_encoder"] = {"width": 1.0}
     torch.save(checkpoint, tmp_path / "wider.ckpt")
     (tmp_path / "junk.ckpt").write_bytes(b"junk")
+    checkpoint["callbacks"] = {"custom": Path("/elsewhere")}  # an object weights-only loading refuses to build
+    torch.save(checkpoint, tmp_path / "pickled.ckpt")
     cases = [
         ((short,), "needs at least 3"),
         ((scene_video, "intrinsics=[1,2,3]"), "expected four numbers"),
@@ -112,7 +114,8 @@ def test_bad_input_raises_one_line(tmp_path, tiny_checkpoint, scene_frames, scen
     for (inputs, *overrides), problem in cases:
         with pytest.raises(PredictError, match=problem):
             run(tmp_path, tiny_checkpoint, inputs, *overrides)
-    for checkpoint, problem in ((tmp_path / "wider.ckpt", "incompatible"), (tmp_path / "junk.ckpt", "not a readable")):
+    for checkpoint, problem in ((tmp_path / "wider.ckpt", "incompatible"), (tmp_path / "junk.ckpt", "not a readable"),
+                                (tmp_path / "pickled.ckpt", "holds objects other than tensors and plain values")):
         with pytest.raises(PredictError, match=problem) as info:
             run(tmp_path, checkpoint, scene_video)
         assert "\n" not in str(info.value)
@@ -128,6 +131,8 @@ def test_bad_input_raises_one_line(tmp_path, tiny_checkpoint, scene_frames, scen
         ("path_scale=-1", "path_scale=-1: must be a positive number"),
         ("video_fps=0", "video_fps=0: must be a positive frame rate"),
         ("static_threshold=abc", "static_threshold=abc: must be a number >= 0"),
+        ("fov_deg=175", "fov_deg=175: must be in 1..170 degrees"),  # FOV_RANGE_DEG, as for given intrinsics
+        ("fov_deg=0.5", "fov_deg=0.5: must be in 1..170 degrees"),
         ("device=gpu", "device=gpu: must be auto, cpu, cuda or cuda:N"),
         ("input=/nonexistent/clip.mp4", "input=/nonexistent/clip.mp4: no such file or folder"),
     ],
