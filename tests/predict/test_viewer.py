@@ -33,12 +33,9 @@ def test_layers_composite_to_the_source_render(tiny_checkpoint, scene_frames):
 
 @pytest.fixture(scope="session")
 def chromium() -> str:
-    """Headless Chromium, installed with apt-get when missing and possible; else the test is skipped."""
-    if shutil.which("chromium") is None and shutil.which("apt-get"):
-        subprocess.run(["apt-get", "install", "-y", "chromium"], capture_output=True, timeout=1200,
-                       env={"DEBIAN_FRONTEND": "noninteractive", "PATH": "/usr/sbin:/usr/bin:/sbin:/bin"})
+    """Headless Chromium (``.ci/run`` installs it where apt-get can); without it the test is skipped."""
     if shutil.which("chromium") is None:
-        pytest.skip("headless Chromium is not installed and `apt-get install -y chromium` did not work")
+        pytest.skip("headless Chromium is not installed (apt-get install chromium)")
     return shutil.which("chromium")
 
 
