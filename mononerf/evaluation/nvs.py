@@ -22,7 +22,7 @@ from mononerf.evaluation import io
 from mononerf.config import check_integer
 from mononerf.evaluation.base import Evaluation, check_choice
 from mononerf.geometry.poses import relative_pose
-from mononerf.metrics.depth import resize_to
+from mononerf.metrics.depth import median, resize_to
 from mononerf.metrics.nvs import NVSMetrics
 
 PoseScale = Literal["predicted", "depth", "none"]
@@ -53,7 +53,7 @@ def median_depth_ratio(rendered: torch.Tensor, gt: torch.Tensor) -> torch.Tensor
     valid = gt > 0
     if not valid.any():
         raise ValueError("pose_scale=depth: a source frame has no valid GT depth")
-    return (rendered[valid] / gt[valid]).median()
+    return median(rendered[valid] / gt[valid])
 
 
 def error_map(a: torch.Tensor, b: torch.Tensor, gain: float = 4.0) -> torch.Tensor:
@@ -145,7 +145,7 @@ class NVSEvaluation(Evaluation):
         metrics = self.metrics.compute()
         if self.scales:
             scales = torch.cat(self.scales)
-            metrics.update(pose_scale_median=scales.median(), pose_scale_min=scales.min(), pose_scale_max=scales.max())
+            metrics.update(pose_scale_median=median(scales), pose_scale_min=scales.min(), pose_scale_max=scales.max())
         return metrics, self.baseline.compute()
 
     def meta(self) -> dict:

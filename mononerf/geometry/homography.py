@@ -11,9 +11,9 @@ The closed form needs no matrix inverse and no division by ``1/d_i − nᵀt``.
 """
 
 import torch
+from kornia.geometry.linalg import inverse_transformation
 
 from mononerf.geometry.intrinsics import invert_intrinsics, pixel_grid
-from mononerf.geometry.poses import invert_rigid
 
 
 def plane_homography_parts(K_src: torch.Tensor, K_tgt: torch.Tensor, T_s2t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -22,7 +22,7 @@ def plane_homography_parts(K_src: torch.Tensor, K_tgt: torch.Tensor, T_s2t: torc
     ``(1 − d nᵀt) R + d t nᵀR = R + d (t nᵀR − (nᵀt) R)``, so ``P = K_s R K_t⁻¹`` and
     ``Q = K_s (t nᵀR − (nᵀt) R) K_t⁻¹``. Args as ``plane_homography_t2s``; returns (B, 3, 3) each.
     """
-    T_t2s = invert_rigid(T_s2t)
+    T_t2s = inverse_transformation(T_s2t)
     rot, trans = T_t2s[:, :3, :3], T_t2s[:, :3, 3]  # (B,3,3), (B,3)
     t_nR = trans[:, :, None] * rot[:, 2:3, :]  # t nᵀR
     n_t = trans[:, 2, None, None]  # nᵀt
@@ -60,7 +60,7 @@ def target_ray_plane_factors(
         ``z = numer / denom``; ray_norm: (B, H·W) ``‖K_t⁻¹ x_t‖``, converting z differences to
         distances along the ray.
     """
-    T_t2s = invert_rigid(T_s2t)
+    T_t2s = inverse_transformation(T_s2t)
     rot, trans = T_t2s[:, :3, :3], T_t2s[:, :3, 3]
     pix = pixel_grid(height, width, device=K_tgt.device, dtype=K_tgt.dtype)  # (3, HW)
     rays = invert_intrinsics(K_tgt) @ pix  # (B,3,HW)

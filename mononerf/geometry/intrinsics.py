@@ -1,6 +1,8 @@
 """Pixel intrinsics helpers (pinhole, 3×3, pixel centres at integer coordinates)."""
 
 import torch
+from kornia.geometry import create_meshgrid
+from kornia.geometry.conversions import convert_points_to_homogeneous
 
 
 def invert_intrinsics(K: torch.Tensor) -> torch.Tensor:
@@ -26,12 +28,8 @@ def scale_intrinsics(K: torch.Tensor, scale: float) -> torch.Tensor:
 
 def pixel_grid(height: int, width: int, device=None, dtype=None) -> torch.Tensor:
     """Homogeneous pixel coordinates, (3, H·W), row-major, x = column index, y = row index."""
-    ys, xs = torch.meshgrid(
-        torch.arange(height, device=device, dtype=dtype),
-        torch.arange(width, device=device, dtype=dtype),
-        indexing="ij",
-    )
-    return torch.stack([xs.reshape(-1), ys.reshape(-1), torch.ones_like(xs).reshape(-1)], dim=0)
+    grid = create_meshgrid(height, width, normalized_coordinates=False, device=device, dtype=dtype or torch.get_default_dtype())
+    return convert_points_to_homogeneous(grid).reshape(-1, 3).T.contiguous()
 
 
 def grid_sample_normalisation(height: int, width: int, like: torch.Tensor) -> torch.Tensor:

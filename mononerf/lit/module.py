@@ -5,12 +5,12 @@ import math
 import lightning.pytorch as pl
 import torch
 from hydra.utils import instantiate
+from kornia.metrics import angle_error_mat
 from lightning.pytorch.plugins.precision import MixedPrecision, Precision
 from omegaconf import DictConfig, OmegaConf
 from torchmetrics import MeanMetric
 from torchmetrics.image import PeakSignalNoiseRatio
 
-from mononerf.geometry.poses import rotation_angle_deg
 from mononerf.losses.objective import LossWeights, MonoNeRFObjective
 from mononerf.models.mononerf import MonoNeRF
 
@@ -89,7 +89,7 @@ class MonoNeRFModule(pl.LightningModule):
             "stats/rendered_disp_mean": (1.0 / rendered.clamp_min(1e-3)).mean(),
             "stats/mono_at_limits": ((depth < net.min_depth * 1.05) | (depth > net.max_depth * 0.95)).float().mean(),
             "stats/translation_norm": t.norm(dim=-1).mean(),
-            "stats/rotation_deg": rotation_angle_deg(T).mean(),
+            "stats/rotation_deg": angle_error_mat(T[..., :3, :3], torch.eye(3, device=T.device, dtype=T.dtype).expand_as(T[..., :3, :3])).mean(),
         }
         if t.shape[0] > 1:  # one clip is its own mean
             mean_t = t.mean(dim=0, keepdim=True)

@@ -50,8 +50,10 @@ def valid_mask(
     return mask
 
 
-def _median(x: torch.Tensor) -> torch.Tensor:
-    values = x.sort().values
+def median(x: torch.Tensor) -> torch.Tensor:
+    """Median of all values, the mean of the two middle ones for an even count (``np.median``;
+    ``Tensor.median`` returns the lower one)."""
+    values = x.flatten().sort().values
     n = values.numel()
     return 0.5 * (values[(n - 1) // 2] + values[n // 2])
 
@@ -82,7 +84,7 @@ def depth_errors(
         return None
     g = gt[mask].double()
     p = pred[mask].double()
-    ratio = _median(g) / _median(p) if median_scaling else torch.ones((), dtype=torch.float64, device=g.device)
+    ratio = median(g) / median(p) if median_scaling else torch.ones((), dtype=torch.float64, device=g.device)
     p = (p * ratio).clamp(min_depth, max_depth)
 
     thresh = torch.maximum(g / p, p / g)
@@ -147,7 +149,7 @@ class DepthMetrics(Metric):
         out = {name: getattr(self, name) / self.count for name in METRIC_NAMES}
         if self.count > 0:
             ratios = dim_zero_cat(self.ratios)
-            out["ratio_median"] = _median(ratios)
+            out["ratio_median"] = median(ratios)
             out["ratio_rel_std"] = ratios.std(unbiased=False) / out["ratio_median"]
         else:
             out["ratio_median"] = out["ratio_rel_std"] = torch.full_like(self.count, float("nan"))

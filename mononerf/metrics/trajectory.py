@@ -22,10 +22,11 @@ from typing import Literal
 
 import torch
 from kornia.geometry.conversions import rotation_matrix_to_axis_angle
+from kornia.geometry.linalg import inverse_transformation
 from kornia.metrics import angle_error_mat, angle_error_vec
 from torchmetrics import Metric
 
-from mononerf.geometry.poses import invert_rigid, relative_pose
+from mononerf.geometry.poses import relative_pose
 
 Align = Literal["sim3", "se3", "none"]
 Convention = Literal["centers", "w2c_translation"]
@@ -120,7 +121,7 @@ def chain_relative_poses(T_rel: torch.Tensor) -> torch.Tensor:
     first camera: ``c2w[0] = I`` and ``c2w[i+1] = c2w[i] @ inv(T_rel[i])``.
     """
     c2w = [torch.eye(4, dtype=T_rel.dtype, device=T_rel.device)]
-    for step in invert_rigid(T_rel):
+    for step in inverse_transformation(T_rel):
         c2w.append(c2w[-1] @ step)
     return torch.stack(c2w)
 
@@ -130,7 +131,7 @@ def positions_from_c2w(c2w: torch.Tensor, convention: Convention = "centers") ->
     if convention == "centers":
         return c2w[..., :3, 3]
     if convention == "w2c_translation":
-        return invert_rigid(c2w)[..., :3, 3]
+        return inverse_transformation(c2w)[..., :3, 3]
     raise ValueError(f"convention must be 'centers' or 'w2c_translation', got {convention!r}")
 
 

@@ -3,8 +3,9 @@
 import torch
 import torch.nn as nn
 import torchvision
+from kornia.geometry.linalg import inverse_transformation
 
-from mononerf.geometry.poses import invert_rigid, pose_from_axis_angle
+from mononerf.geometry.poses import pose_from_axis_angle
 from mononerf.precision import full_precision
 
 RESNETS = {18: "resnet18", 34: "resnet34", 50: "resnet50"}
@@ -56,7 +57,7 @@ class PoseEncoder(nn.Module):
             return self.pose(source, target)
         swap = torch.as_tensor(target_first, device=source.device).expand(source.shape[0])[:, None, None, None]
         T, vec = self.pose(torch.where(swap, target, source), torch.where(swap, source, target))
-        return torch.where(swap[..., 0], invert_rigid(T), T), vec
+        return torch.where(swap[..., 0], inverse_transformation(T), T), vec
 
     def pose(self, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(T_first2second (B,4,4), raw 6-vector) of the stack ``[first, second]``."""

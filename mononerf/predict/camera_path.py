@@ -11,8 +11,7 @@
 import math
 
 import torch
-
-from mononerf.geometry.poses import invert_rigid
+from kornia.geometry.linalg import inverse_transformation
 
 PATHS = ("zoom", "swing", "trajectory")
 
@@ -38,7 +37,7 @@ def camera_path(
     estimated poses and ``frame`` the chosen frame.
     """
     if kind == "trajectory":
-        return invert_rigid(c2w.double()) @ c2w[frame].double()
+        return inverse_transformation(c2w.double()) @ c2w[frame].double()
     angles = [2 * math.pi * k / frames for k in range(frames)]
     poses = []
     for angle in angles:
@@ -50,5 +49,5 @@ def camera_path(
             c2w_k = look_at(center, torch.tensor([0.0, 0.0, focus], dtype=torch.float64))
         else:
             raise ValueError(f"path must be one of {PATHS}, got {kind!r}")
-        poses.append(invert_rigid(c2w_k))
+        poses.append(inverse_transformation(c2w_k))
     return torch.stack(poses)

@@ -4,10 +4,10 @@ import math
 
 import pytest
 import torch
+from kornia.geometry.linalg import inverse_transformation
 
 from mononerf.geometry.homography import plane_homography_t2s, target_ray_plane_factors
 from mononerf.geometry.intrinsics import grid_sample_normalisation, invert_intrinsics
-from mononerf.geometry.poses import invert_rigid
 
 K = torch.tensor([[192.0, 0, 192], [0, 192, 128], [0, 0, 1]], dtype=torch.float64)
 
@@ -53,7 +53,7 @@ def test_tv3_renderer_samples_the_source_where_tv3_says():
 
 
 def test_tv3_rejects_the_two_wrong_formulas():
-    T_t2s = invert_rigid(_tv3_pose())
+    T_t2s = inverse_transformation(_tv3_pose())
     R, t = T_t2s[:3, :3], T_t2s[:3, 3:]
     n = torch.tensor([[0.0, 0.0, 1.0]], dtype=torch.float64)
     wrong_fronto_target = K @ (R + t @ n * 0.5) @ invert_intrinsics(K)
@@ -71,7 +71,7 @@ def test_ray_plane_intersection_matches_tv3_point():
     numer, denom, ray_norm = target_ray_plane_factors(K[None], T[None], torch.tensor([[0.5]], dtype=torch.float64), 256, 384)
     zt = numer[0, 0] / denom[0, 80 * 384 + 100]
     X_t = zt * (invert_intrinsics(K) @ torch.tensor([100.0, 80.0, 1.0], dtype=torch.float64))
-    X_s = invert_rigid(T)[:3, :3] @ X_t + invert_rigid(T)[:3, 3]
+    X_s = inverse_transformation(T)[:3, :3] @ X_t + inverse_transformation(T)[:3, 3]
     assert torch.allclose(X_s, torch.tensor([-1.388083, -0.528342, 2.0], dtype=torch.float64), atol=1e-5)
     assert ray_norm.shape == (1, 256 * 384)
 

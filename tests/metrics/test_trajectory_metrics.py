@@ -5,8 +5,9 @@ import math
 import pytest
 import torch
 from kornia.geometry.conversions import axis_angle_to_rotation_matrix
+from kornia.geometry.linalg import inverse_transformation
 
-from mononerf.geometry.poses import invert_rigid, relative_pose
+from mononerf.geometry.poses import relative_pose
 from mononerf.metrics.trajectory import (
     STEP_NAMES,
     StepCorrelation,
@@ -103,7 +104,7 @@ def test_chain_relative_poses_round_trip():
     T_rel = relative_pose(c2w[:-1], c2w[1:])  # frame i -> frame i+1
     chained = chain_relative_poses(T_rel)
     assert torch.equal(chained[0], torch.eye(4, dtype=F64))
-    assert torch.allclose(chained, invert_rigid(c2w[0]) @ c2w, atol=1e-12)
+    assert torch.allclose(chained, inverse_transformation(c2w[0]) @ c2w, atol=1e-12)
 
 
 def test_positions_conventions():
@@ -122,7 +123,7 @@ def test_relative_errors():
     spin = torch.eye(4, dtype=F64)
     spin[:3, :3] = axis_angle_to_rotation_matrix(torch.tensor([[0.0, 0.0, math.radians(9.0)]], dtype=F64))[0]
     turned = gt.clone()
-    turned[5:] = gt[4] @ spin @ invert_rigid(gt[4]) @ gt[5:]  # only step 4 -> 5 turns by 9 deg more
+    turned[5:] = gt[4] @ spin @ inverse_transformation(gt[4]) @ gt[5:]  # only step 4 -> 5 turns by 9 deg more
     out = relative_errors(turned, gt, torch.tensor(1.0, dtype=F64))
     assert out["rpe_rot_deg"].item() == pytest.approx(9.0 / 9, rel=1e-6)  # one of 9 steps is off by 9 deg
     still = gt.clone()

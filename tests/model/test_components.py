@@ -3,9 +3,10 @@
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from kornia.geometry.linalg import inverse_transformation
 
 from mononerf.geometry.planes import plane_disparities
-from mononerf.geometry.poses import invert_rigid, pose_from_axis_angle, relative_pose
+from mononerf.geometry.poses import pose_from_axis_angle, relative_pose
 from mononerf.losses.calibration import inverse_depth_consistency, min_reprojection
 from mononerf.losses.distortion import weight_distortion
 from mononerf.losses.smoothness import edge_aware_smoothness
@@ -25,7 +26,7 @@ def test_tv2_axis_angle_pose_and_closed_form_inverse():
         [[0.935755, 0.283165, 0.210192, -0.481599], [-0.302933, 0.950581, 0.068031, 0.232918], [-0.180540, -0.127335, 0.975290, -0.117521], [0, 0, 0, 1]],
         dtype=torch.float64,
     )
-    assert torch.allclose(invert_rigid(T)[0], inverse, atol=1e-6)
+    assert torch.allclose(inverse_transformation(T)[0], inverse, atol=1e-6)
 
 
 def test_relative_pose_maps_source_points_to_target_points():
@@ -33,7 +34,7 @@ def test_relative_pose_maps_source_points_to_target_points():
     c2w_t = pose_from_axis_angle(torch.tensor([[-0.1, 0.1, 0.0]]), torch.tensor([[1.2, 1.9, 0.7]]))
     X_s = torch.tensor([0.3, -0.2, 2.0, 1.0])
     world = c2w_s[0] @ X_s
-    X_t = invert_rigid(c2w_t)[0] @ world
+    X_t = inverse_transformation(c2w_t)[0] @ world
     assert torch.allclose(relative_pose(c2w_s, c2w_t)[0] @ X_s, X_t, atol=1e-5)
 
 
@@ -191,7 +192,6 @@ def test_encoders_run_in_float32_and_the_mpi_decoder_in_bf16_under_autocast():
 
 
 def test_pose_encoder_sees_the_earlier_frame_first_with_time_order():
-    from mononerf.geometry.poses import invert_rigid
     from mononerf.models.pose_encoder import PoseEncoder
 
     torch.manual_seed(0)
@@ -199,10 +199,10 @@ def test_pose_encoder_sees_the_earlier_frame_first_with_time_order():
     a, b = torch.rand(2, 3, 64, 64), torch.rand(2, 3, 64, 64)
     with torch.no_grad():
         forward, backward = ordered.pose(a, b)[0], ordered.pose(b, a)[0]
-        assert not torch.allclose(forward, invert_rigid(backward), atol=1e-3)  # the network is not symmetric
+        assert not torch.allclose(forward, inverse_transformation(backward), atol=1e-3)  # the network is not symmetric
         T = ordered(a, b, torch.tensor([False, True]))[0]
         torch.testing.assert_close(T[0], forward[0])
-        torch.testing.assert_close(T[1], invert_rigid(backward)[1])  # pose of [b, a], inverted
+        torch.testing.assert_close(T[1], inverse_transformation(backward)[1])  # pose of [b, a], inverted
         source_first = PoseEncoder(depth=18, output_scale=1.0, time_order=False).eval()
         source_first.load_state_dict(ordered.state_dict())
         torch.testing.assert_close(source_first(a, b, True)[0], forward)  # the order is ignored
