@@ -121,9 +121,13 @@ def say(message: str) -> None:
 def check_frames(cfg: DictConfig, count: int, kind: str) -> int:
     """The chosen frame; raises when the clip is too short for what was asked."""
     if kind != "image" and count < MIN_POSE_FRAMES:
+        limits = [f"fps={cfg.fps}"] if kind == "video" or cfg.input_fps is not None else []  # a folder's rate is input_fps
+        limits += [f"max_frames={cfg.max_frames}"] if cfg.max_frames is not None else []
+        kept = f"({', '.join(limits)})" if limits else "(every image of the folder)"
+        more = f"raise {' or '.join(limit.split('=')[0] for limit in limits)}" if limits else "add frames"
         raise PredictError(
-            f"input={cfg.input}: {count} frame(s) kept (fps={cfg.fps}), the camera trajectory needs at least "
-            f"{MIN_POSE_FRAMES}; raise fps, or pass a single image for depth and novel views only"
+            f"input={cfg.input}: {count} frame(s) kept {kept}, the camera trajectory needs at least "
+            f"{MIN_POSE_FRAMES}; {more}, or pass a single image for depth and novel views only"
         )
     if kind == "image" and (cfg.finetune_steps > 0 or cfg.path == "trajectory"):
         what = "finetune_steps" if cfg.finetune_steps > 0 else "path=trajectory"
@@ -262,7 +266,7 @@ def print_summary(summary: dict, out: Path) -> None:
     for key, value in summary["files"].items():
         if isinstance(value, list):
             folders = sorted({str(Path(v).parent.relative_to(out)) for v in value})
-            table.add_row(key, f"{', '.join(folders)}/ ({len(value)} files)")
+            table.add_row(key, f"{', '.join(folder + '/' for folder in folders)} ({len(value)} files)")
         else:
             table.add_row(key, str(Path(value).relative_to(out)))
     console.print(table)

@@ -99,6 +99,11 @@ def test_static_video_flags_the_pose(tmp_path, tiny_checkpoint, scene_frames):
 
 def test_bad_input_raises_one_line(tmp_path, tiny_checkpoint, scene_frames, scene_video):
     short = write_video(tmp_path / "short.mp4", scene_frames[:4])  # 4 frames at 30 fps -> 2 at 10 fps
+    folder, tiny_folder = tmp_path / "frames", tmp_path / "two_frames"
+    for index, frame in enumerate(scene_frames[:4]):
+        for target in (folder, tiny_folder) if index < 2 else (folder,):
+            target.mkdir(exist_ok=True)
+            iio.imwrite(target / f"{index:03d}.png", frame)
     checkpoint = torch.load(tiny_checkpoint, map_location="cpu", weights_only=False)
     checkpoint["hyper_parameters"]["net"]["depth_encoder"] = {"width": 1.0}
     torch.save(checkpoint, tmp_path / "wider.ckpt")
@@ -106,7 +111,10 @@ def test_bad_input_raises_one_line(tmp_path, tiny_checkpoint, scene_frames, scen
     checkpoint["callbacks"] = {"custom": Path("/elsewhere")}  # an object weights-only loading refuses to build
     torch.save(checkpoint, tmp_path / "pickled.ckpt")
     cases = [
-        ((short,), "needs at least 3"),
+        ((short,), r"2 frame\(s\) kept \(fps=10\), the camera trajectory needs at least 3; raise fps,"),
+        ((short, "max_frames=2"), r"2 frame\(s\) kept \(fps=10, max_frames=2\), .*; raise fps or max_frames,"),
+        ((folder, "max_frames=2"), r"2 frame\(s\) kept \(max_frames=2\), .*; raise max_frames,"),
+        ((tiny_folder,), r"2 frame\(s\) kept \(every image of the folder\), .*; add frames,"),
         ((scene_video, "intrinsics=[1,2,3]"), "expected four numbers"),
         ((scene_video, "frame=6"), r"frame=6: must be in 0\.\.5"),
         ((scene_video, "path=orbit"), "path=orbit"),
