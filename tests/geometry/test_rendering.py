@@ -1,4 +1,5 @@
-"""Volume rendering of planes against peers.md TV4, and warping against a slow reference."""
+"""Volume rendering of planes against independently computed
+reference values, and warping against a slow reference."""
 
 import pytest
 import torch
@@ -10,7 +11,7 @@ from mononerf.rendering.mpi import MPI, composite, render_source, render_target
 K = torch.tensor([[192.0, 0, 192], [0, 192, 128], [0, 0, 1]], dtype=torch.float64)
 
 
-def _tv4_mpi(height=256, width=384) -> MPI:
+def _reference_mpi(height=256, width=384) -> MPI:
     depths = torch.tensor([1.0, 2.0, 4.0, 8.0], dtype=torch.float64)
     sigma = torch.tensor([0.1, 0.5, 2.0, 1.0], dtype=torch.float64)
     colour = torch.tensor([0.2, 0.4, 0.6, 0.8], dtype=torch.float64)
@@ -19,8 +20,8 @@ def _tv4_mpi(height=256, width=384) -> MPI:
     return MPI(rgb=rgb, sigma=sig, disparity=(1.0 / depths)[None])
 
 
-def test_tv4_principal_point_and_corner():
-    out = render_source(_tv4_mpi(), K[None])
+def test_reference_principal_point_and_corner():
+    out = render_source(_reference_mpi(), K[None])
     assert torch.allclose(out["rgb"][0, :, 128, 192], torch.full((3,), 0.447565, dtype=torch.float64), atol=1e-5)
     assert torch.allclose(out["depth"][0, 0, 128, 192], torch.tensor(2.571004, dtype=torch.float64), atol=1e-5)
     w = out["weights"][0, :, 0, 128, 192]
@@ -30,7 +31,7 @@ def test_tv4_principal_point_and_corner():
 
 
 def test_render_target_at_identity_equals_render_source():
-    mpi = _tv4_mpi(32, 48)
+    mpi = _reference_mpi(32, 48)
     Ks = K.clone()
     Ks[:2] /= 8
     T = torch.eye(4, dtype=torch.float64)[None]

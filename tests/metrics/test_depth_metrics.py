@@ -1,4 +1,4 @@
-"""Eigen depth metrics: reference values (TV1), protocol order, Metric state reduction."""
+"""Eigen depth metrics: reference values, protocol order, Metric state reduction."""
 
 import pytest
 import torch

@@ -1,4 +1,4 @@
-"""PSNR / SSIM reference values (TV8), per-image averaging, LPIPS availability and checkpoint hygiene."""
+"""PSNR / SSIM reference values, per-image averaging, LPIPS availability and checkpoint hygiene."""
 
 import logging
 
@@ -11,7 +11,7 @@ from mononerf.metrics import lpips_weights, nvs
 from mononerf.metrics.nvs import NVSMetrics
 
 
-def tv8_pair():
+def reference_pair():
     i = torch.arange(16, dtype=torch.float64).view(16, 1)
     j = torch.arange(16, dtype=torch.float64).view(1, 16)
     img1 = torch.stack([(i + j) / 30, i * j / 225, 0.5 + 0.5 * torch.sin(i / 3) * torch.cos(j / 4)])[None]
@@ -32,8 +32,8 @@ def random_lpips(monkeypatch):
     monkeypatch.setattr(nvs, "build_lpips_net", lambda net_type: _NoTrainLpips(net=net_type, pnet_rand=True).eval())
 
 
-def test_tv8_psnr_and_ssim(no_lpips):
-    img1, img2 = tv8_pair()
+def test_reference_psnr_and_ssim(no_lpips):
+    img1, img2 = reference_pair()
     metrics = NVSMetrics()
     metrics.update(img2, img1)
     out = metrics.compute()

@@ -1,4 +1,4 @@
-"""Trajectory metrics: Umeyama Sim(3), ATE reference values (TV11), evo agreement, pose chaining."""
+"""Trajectory metrics: Umeyama Sim(3), ATE reference values, evo agreement, pose chaining."""
 
 import math
 

@@ -1,4 +1,6 @@
-"""Model components against peers.md test vectors TV2, TV6, TV7, TV10, TV13, TV14, TV15."""
+"""Model components against reference values computed independently of this code: monodepth2's pose
+parameters, the disparity planes, the positional encoding, edge-aware smoothness, disp_to_depth,
+inverse-depth consistency, the photometric error and the auto-mask."""
 
 import torch
 import torch.nn as nn
@@ -15,7 +17,7 @@ from mononerf.models.layers import positional_encoding
 from mononerf.models.mpi_decoder import PlaneConditionedConv
 
 
-def test_tv2_axis_angle_pose_and_closed_form_inverse():
+def test_axis_angle_pose_and_closed_form_inverse():
     T = pose_from_axis_angle(torch.tensor([[0.1, -0.2, 0.3]], dtype=torch.float64), torch.tensor([[0.5, -0.1, 0.2]], dtype=torch.float64))
     expected = torch.tensor(
         [[0.935755, -0.302933, -0.180540, 0.5], [0.283165, 0.950581, -0.127335, -0.1], [0.210192, 0.068031, 0.975290, 0.2], [0, 0, 0, 1]],
@@ -38,7 +40,7 @@ def test_relative_pose_maps_source_points_to_target_points():
     assert torch.allclose(relative_pose(c2w_s, c2w_t)[0] @ X_s, X_t, atol=1e-5)
 
 
-def test_tv6_plane_disparities():
+def test_plane_disparities():
     centres = plane_disparities(1, 32, near=0.2, far=20.0, stratified=False)[0]
     assert torch.allclose(centres[:3], torch.tensor([4.922656, 4.767969, 4.613281]), atol=1e-5)
     assert torch.allclose(centres[-1], torch.tensor(0.127344), atol=1e-5)
@@ -49,28 +51,28 @@ def test_tv6_plane_disparities():
     assert (random[:, 1:] < random[:, :-1]).all()  # near -> far
 
 
-def test_tv7_positional_encoding():
+def test_positional_encoding():
     pe = positional_encoding(torch.tensor([0.5], dtype=torch.float64))[0]
     assert pe.shape == (21,)
     assert torch.allclose(pe[:7], torch.tensor([0.5, 0.479426, 0.877583, 0.841471, 0.540302, 0.909297, -0.416147], dtype=torch.float64), atol=1e-6)
     assert torch.allclose(pe[-2:], torch.tensor([-0.999208, -0.039791], dtype=torch.float64), atol=1e-6)
 
 
-def test_tv10_edge_aware_smoothness():
+def test_edge_aware_smoothness():
     disp = torch.tensor([[1.0, 2, 3], [2, 4, 6], [3, 6, 9]]).view(1, 1, 3, 3)
     image = torch.zeros(1, 3, 3, 3)
     image[..., 2] = 1.0
     assert torch.allclose(edge_aware_smoothness(disp, image), torch.tensor(0.841970), atol=1e-5)
 
 
-def test_tv13_disparity_to_depth():
+def test_disparity_to_depth():
     disp, depth = disparity_to_depth(torch.tensor(0.5), 0.1, 100.0)
     assert torch.allclose(disp, torch.tensor(5.005)) and torch.allclose(depth, torch.tensor(0.199800), atol=1e-6)
     disp, depth = disparity_to_depth(torch.tensor(0.5), 0.2, 20.0)
     assert torch.allclose(disp, torch.tensor(2.525)) and torch.allclose(depth, torch.tensor(0.396040), atol=1e-6)
 
 
-def test_tv14_inverse_depth_consistency():
+def test_inverse_depth_consistency():
     value = inverse_depth_consistency(torch.tensor([1.0, 2.0, 4.0]), torch.tensor([1.1, 1.9, 4.4]))
     assert torch.allclose(value, torch.tensor(0.046651), atol=1e-6)
 
@@ -102,7 +104,7 @@ def test_weight_distortion_is_the_pairwise_sum_and_smallest_on_one_plane():
     assert weight_distortion(one) < weight_distortion(neighbours) < weight_distortion(apart)
 
 
-def test_tv8_monodepth2_photometric_error():
+def test_monodepth2_photometric_error():
     from mononerf.losses.photometric import dssim_map, photometric_error
 
     x = (torch.arange(16, dtype=torch.float64) / 15).reshape(1, 1, 4, 4)
@@ -131,7 +133,7 @@ def test_reprojection_ignores_targets_that_do_not_see_the_pixel():
     assert 0.45 < black < 0.55  # a target that sees the pixels but does not fit counts in full
 
 
-def test_tv15_automask_minimum():
+def test_automask_minimum():
     # rows: 2 pixels, columns: 2 targets -> (B=1, M=2, H=1, W=2)
     reproj = torch.tensor([[0.30, 0.20], [0.10, 0.50]]).t().reshape(1, 2, 1, 2)
     identity = torch.tensor([[0.25, 0.40], [0.05, 0.60]]).t().reshape(1, 2, 1, 2)
