@@ -24,9 +24,9 @@ class PoseEncoder(nn.Module):
     where the target precedes the source (``target_first``, (B,) bool), it predicts the pose of
     ``[I_t, I_s]`` and ``T_s2t`` is its inverse. Fed the source first whatever the order, the
     network has to tell from the images which frame came first, and on the synthetic rooms it
-    did not learn the direction of motion (README, "Choices not fixed by the paper"). The default
-    ``False`` is the encoder as first built, which checkpoints without this setting were trained
-    with; the configs set ``true``.
+    did not learn the direction of motion (README, "Choices not fixed by the paper"). The configs
+    set ``true``; the default ``False`` keeps checkpoints that do not store the setting loading as
+    they were trained.
     """
 
     def __init__(self, depth: int = 18, pretrained: bool = False, output_scale: float = 0.01, time_order: bool = False):

@@ -31,9 +31,9 @@ def available() -> bool:
 
 def pixel_major_is_vectorised() -> bool:
     """Whether the kernel renders pixel-major planes (``MPI.to_pixel_major``) with SIMD: built for
-    AVX2 without AVX-512, where a view renders faster than from planar planes (25 % on a Zen 3 before
-    the planar path walked tiles of pixels, 3–11 % with the AVX2 build on a Zen 4 since; see
-    docs/benchmarks.md). Elsewhere that layout is rendered by a lane loop, slower than the planar path."""
+    AVX2 without AVX-512, where a view renders faster than from planar planes (3–11 % with the AVX2
+    build on a Zen 4; docs/benchmarks.md). Elsewhere that layout is rendered by a lane loop, slower
+    than the planar path."""
     return available() and bool(torch.ops.mononerf_render.pixel_major_vectorised())
 
 
