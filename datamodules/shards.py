@@ -196,7 +196,10 @@ class ShardDataModule(L.LightningDataModule):
         meta_path = Path(root) / "meta.json"
         if not meta_path.is_file():
             raise FileNotFoundError(f"data.root={root}: no meta.json; write shards with `python -m datamodules.convert`")
-        self.meta = json.loads(meta_path.read_text())
+        try:
+            self.meta = json.loads(meta_path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise format_error(meta_path, None, "not readable JSON (a conversion cut off while writing it?); run it again") from None
         if self.meta.get("format") != FORMAT:
             raise format_error(meta_path, None, f"format {self.meta.get('format')!r}, this reader reads {FORMAT!r}")
         if not self.meta.get("complete"):

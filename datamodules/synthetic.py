@@ -612,7 +612,8 @@ def _wave(rng: np.random.Generator, n: np.ndarray, max_rate: float) -> np.ndarra
 
 
 def _random_path(scene: Scene, rng: np.random.Generator, frames: int) -> np.ndarray:
-    """(frames,4,4) c2w of a smooth walk: 2.5-5 cm and < 1 deg per frame, gentle yaw."""
+    """(frames,4,4) c2w of a smooth walk: 2.5-5 cm per frame on average (±25 % along the path) and
+    < 1 deg, gentle yaw."""
     n = np.arange(frames, dtype=float)
     w, _, length = scene.size
     start = np.array([rng.uniform(0.5, w - 0.5), -rng.uniform(1.1, 1.7), rng.uniform(0.5, length - 0.5)])
@@ -705,6 +706,12 @@ def _matrix_text(m: np.ndarray) -> str:
     return "\n".join(" ".join(f"{x:.10g}" for x in row) for row in m) + "\n"
 
 
+def _imwrite(path: Path, image: np.ndarray, params: tuple = ()) -> None:
+    """``cv2.imwrite`` that raises where it would return False (a full disk, a missing folder)."""
+    if not cv2.imwrite(str(path), image, list(params)):
+        raise OSError(f"could not write {path}")
+
+
 def _write_sequence(job: dict) -> dict:
     """Render one sequence and write it in the requested layouts; returns its meta record
     plus raw per-frame steps and depth quantiles for the set statistics."""
@@ -729,11 +736,11 @@ def _write_sequence(job: dict) -> dict:
         mm = depth_to_mm(depth)
         quantiles.append(np.percentile(depth, [0, 5, 50, 95, 100]))
         if re10k:
-            cv2.imwrite(str(dirs["frames"] / f"{t}.png"), bgr)
-            cv2.imwrite(str(dirs["depth"] / f"{t}.png"), mm)
+            _imwrite(dirs["frames"] / f"{t}.png", bgr)
+            _imwrite(dirs["depth"] / f"{t}.png", mm)
         if scannet:
-            cv2.imwrite(str(dirs["color"] / f"{i}.jpg"), bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
-            cv2.imwrite(str(dirs["scannet_depth"] / f"{i}.png"), mm)
+            _imwrite(dirs["color"] / f"{i}.jpg", bgr, (cv2.IMWRITE_JPEG_QUALITY, 95))
+            _imwrite(dirs["scannet_depth"] / f"{i}.png", mm)
             (dirs["pose"] / f"{i}.txt").write_text(_matrix_text(pose))
     if re10k:
         w2c = np.linalg.inv(c2w)[:, :3]
@@ -754,7 +761,9 @@ def _write_sequence(job: dict) -> dict:
 
 
 def _set_stats(records: list[dict]) -> dict:
-    """Motion and depth statistics over all sequences (medians of per-frame values)."""
+    """Motion and depth statistics over all sequences: the steps' and 5-frame baselines' median,
+    max and percentiles over all of them; ``depth_m`` min / max over all frames, its p5, median
+    and p95 the medians of the frames' percentiles."""
     trans = np.concatenate([r["_steps"][0] for r in records])
     rot = np.concatenate([r["_steps"][1] for r in records])
     base = np.concatenate([r["_baseline5"] for r in records])
@@ -769,13 +778,16 @@ def _set_stats(records: list[dict]) -> dict:
 
 
 def _prepare_output(out: Path) -> None:
-    """Make ``out`` ready for a new set: clears an earlier generated set, refuses other folders."""
+    """Make ``out`` ready for a new set: clears an earlier generated set (complete or cut off),
+    refuses other folders, and marks ``out`` as a generated set's with a first ``meta.json``."""
     if out.exists() and any(out.iterdir()) and not (out / "meta.json").exists():
         raise SystemExit(f"{out} is not empty and holds no generated set (meta.json); refusing to write")
     (out / ".complete").unlink(missing_ok=True)
     for sub in (*SPLITS, "frames", "depth", "scannet"):
         shutil.rmtree(out / sub, ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
+    (out / "meta.json").write_text(json.dumps({"generator": "datamodules.synthetic", "complete": False}))
+
 
 
 def generate(out: str | Path, layout: str = "re10k", num_train: int = 32, num_val: int = 4,
@@ -783,8 +795,8 @@ def generate(out: str | Path, layout: str = "re10k", num_train: int = 32, num_va
              workers: int = 2) -> dict:
     """Render and write a full set under ``out``; returns (and writes) meta.json's content.
 
-    Writes ``<out>/.complete`` last. The output is a function of the options except
-    ``workers``.
+    Writes ``<out>/.complete`` last. The frames, depths and cameras are a function of the options
+    except ``workers`` (``meta.json`` also records the time taken).
     """
     out = Path(out)
     start = time.perf_counter()
@@ -804,7 +816,7 @@ def generate(out: str | Path, layout: str = "re10k", num_train: int = 32, num_va
         for split in SPLITS:
             names = [r["name"] for r in records if r["split"] == split]
             (out / "scannet" / f"{split}.txt").write_text("".join(f"{n}\n" for n in names))
-    meta = {"generator": "datamodules.synthetic",
+    meta = {"generator": "datamodules.synthetic", "complete": True,
             "options": {"layout": layout, "num_train": num_train, "num_val": num_val,
                         "num_test": num_test, "frames": frames, "size": size, "seed": seed},
             "fps": FPS, "world": "metres; y down, floor y=0, room x in [0,W], y in [-H,0], z in [0,L]",

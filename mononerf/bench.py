@@ -362,8 +362,8 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
     module.train()
     batch = random_clip(bc, int(cfg.data.clip_length), device)
     step = TrainStep(module, optimizer, batch, args.precision, cfg.trainer.get("gradient_clip_val"))
-    reset_peak_memory(device)
     matmul = [reference_matmul(args, device)]
+    reset_peak_memory(device)  # the steps' peak, not the reference matmul's operands
     timed(step, 0, args.warmup, device)
     times, faults, system_s = [], [], []  # per timed step; the kernel's share: mapping and zero-filling pages
     for _ in range(args.steps):
@@ -372,13 +372,14 @@ def bench_training(cfg: DictConfig, bc: BenchConfig, args, device: torch.device)
         after = resource.getrusage(resource.RUSAGE_SELF)
         faults.append(after.ru_minflt - before.ru_minflt)
         system_s.append(round(after.ru_stime - before.ru_stime, 3))
+    peak_mb = peak_memory_mb(device)
     matmul.append(reference_matmul(args, device))
     seconds = statistics.median(times)
     result = {
         "step_s": round(seconds, 4),
         "step_s_all": [round(t, 4) for t in times],
         "images_per_s": round(bc.batch / seconds, 3),
-        "peak_memory_mb": round(peak_memory_mb(device), 1),
+        "peak_memory_mb": round(peak_mb, 1),
     }
     if device.type == "cpu":  # what a GPU would hold: CUDA's max_memory_allocated counts live tensors
         result["tensor_peak_mb"] = round(tensor_peak_mb(step), 1)
@@ -560,9 +561,9 @@ def bench_data(cfg: DictConfig, batches: int, shards: Path | None = None) -> dic
             shards, start = Path(tmp) / "shards", time.perf_counter()
             convert(folders, shards, num_workers=max(int(cfg.data.num_workers), 1))
             result["conversion_s"] = round(time.perf_counter() - start, 2)
-        sharded = ShardDataModule(
-            str(shards), cfg.data.image_size, cfg.data.resize, cfg.data.batch_size, num_workers=int(cfg.data.num_workers)
-        )
+        d = cfg.data
+        sharded = ShardDataModule(str(shards), image_size=d.image_size, resize=d.resize, mirror=d.mirror, colour_jitter=d.colour_jitter,
+                                  batch_size=d.batch_size, num_workers=int(d.num_workers), seed=d.seed)
         result["shards"] = {"root": str(shards), **clips_per_s(sharded, batches)}
     return result
 
@@ -742,8 +743,10 @@ def run_config(bc: BenchConfig, args, device: torch.device) -> dict:
             result["inference"] = bench_inference(cfg, bc, args, device)
         if "renderer" in parts:
             result["renderer"] = bench_renderer(bc, args, device)
-    except (MemoryError, torch.OutOfMemoryError, RuntimeError) as error:
-        if "memory" not in str(error).lower() and not isinstance(error, MemoryError):
+    except (MemoryError, torch.OutOfMemoryError, RuntimeError) as error:  # ATen's CPU allocator raises RuntimeError
+        if not isinstance(error, (MemoryError, torch.OutOfMemoryError)) and not any(
+            words in str(error).lower() for words in ("out of memory", "not enough memory", "can't allocate memory")
+        ):
             raise
         result["error"] = f"out of memory: {str(error).splitlines()[0][:200]}"
     if "data" in parts:  # a missing dataset is reported with the other parts' figures kept

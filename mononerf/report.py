@@ -3,7 +3,7 @@
 Every folder under ``<sweep_dir>`` with a ``.hydra/overrides.yaml`` is a job. Writes
 ``report.md`` and ``report.csv`` (one row per job, columns = swept values, seed, headline metrics,
 status; then the trivial baselines as their own rows) and ``report.png`` (each metric against the
-first swept value) into ``<sweep_dir>``. Failed and incomplete jobs are listed, not dropped.
+first numeric swept key) into ``<sweep_dir>``. Failed and incomplete jobs are listed, not dropped.
 """
 
 import argparse

@@ -89,15 +89,13 @@ def run_job(cfg: DictConfig, train_fn: Callable[[DictConfig], dict]) -> dict:
         if record is not None:
             log.info("%s: finished job (%s), not trained again", cfg.paths.output_dir, DONE)
             return record["metrics"]
+    run_dir = Path(cfg.paths.output_dir)
     for stale in (DONE, FAILED):
-        (Path(cfg.paths.output_dir) / stale).unlink(missing_ok=True)
+        (run_dir / stale).unlink(missing_ok=True)
     try:
         metrics = train_fn(cfg)
     except Exception:
-        # train_fn may move the run to another folder (resuming the latest run): read it afterwards
-        run_dir = Path(cfg.paths.output_dir)
-        (run_dir / DONE).unlink(missing_ok=True)
         write_json(run_dir / FAILED, {**_record(cfg), "error": traceback.format_exc()})
         raise
-    write_json(Path(cfg.paths.output_dir) / DONE, {**_record(cfg), "metrics": metrics})
+    write_json(run_dir / DONE, {**_record(cfg), "metrics": metrics})
     return metrics

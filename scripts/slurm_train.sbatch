@@ -1,5 +1,6 @@
 #!/bin/bash
-# Multi-node DDP training under SLURM: `sbatch scripts/slurm_train.sbatch [overrides ...]`.
+# Multi-node DDP training under SLURM: `mkdir -p outputs/slurm && sbatch scripts/slurm_train.sbatch [overrides ...]`
+# (SLURM does not create the folder of --output).
 # One task per GPU; Lightning reads the rank and world size from SLURM. The run folder is
 # outputs/train/slurm-<job id>: a requeued job (pre-emption, time limit) keeps its id, finds its
 # folder and resumes from last.ckpt (ckpt_path=last). Lightning saves a checkpoint and requeues the

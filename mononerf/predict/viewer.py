@@ -1,6 +1,6 @@
 """Export of one frame's multiplane image with a self-contained HTML viewer.
 
-``<folder>/layers/layer_<i>.png`` are RGBA planes, near → far, at the working resolution: colour is
+``<folder>/layers/layer_<i>.png`` (``layer_00.png`` …) are RGBA planes, near → far, at the working resolution: colour is
 the MPI colour (after source blending), alpha the plane's opacity along each pixel's ray,
 ``1 − exp(−σ_i δ_i)`` with δ_i the ray length to the next plane (the renderer's rule; the last
 plane is nearly opaque). Compositing them back to front with "over" reproduces the source render.

@@ -102,6 +102,9 @@ def test_not_a_shard_folder_is_a_clear_error(tmp_path, synthetic_root):
     (tmp_path / "meta.json").write_text(json.dumps({"format": "mononerf-clips-1", "complete": False}))
     with pytest.raises(ValueError, match="did not finish"):
         ShardDataModule(str(tmp_path))
+    (tmp_path / "meta.json").write_text('{"format": "mononerf-clips-1", "comp')  # cut off while written
+    with pytest.raises(ValueError, match="meta.json: not readable JSON"):
+        ShardDataModule(str(tmp_path))
 
 
 def test_train_py_trains_from_shards(shards, tmp_path):

@@ -184,3 +184,30 @@ def test_bad_generator_arguments_are_refused_before_writing(tmp_path, capsys, fl
     with pytest.raises(SystemExit):
         main(["--out", str(tmp_path / "out"), flag, value])
     assert message in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+def test_a_generation_cut_off_after_its_first_sequence_can_be_run_again(tmp_path, monkeypatch):
+    calls = []
+
+    def cut_off(job):
+        if calls:
+            raise KeyboardInterrupt
+        calls.append(job)
+        return write_sequence(job)
+
+    write_sequence = syn._write_sequence
+    monkeypatch.setattr(syn, "_write_sequence", cut_off)
+    options = dict(num_train=2, num_val=0, num_test=0, frames=6, size=16, workers=1)
+    with pytest.raises(KeyboardInterrupt):
+        syn.generate(tmp_path / "set", **options)
+    assert not (tmp_path / "set" / ".complete").exists() and (tmp_path / "set" / "train").is_dir()
+    monkeypatch.setattr(syn, "_write_sequence", write_sequence)
+    meta = syn.generate(tmp_path / "set", **options)
+    assert meta["complete"] and len(meta["sequences"]) == 2 and (tmp_path / "set" / ".complete").exists()
+
+
+def test_a_frame_that_cannot_be_written_stops_the_generation(tmp_path, monkeypatch):
+    monkeypatch.setattr(syn.cv2, "imwrite", lambda *args: False)
+    with pytest.raises(OSError, match=r"could not write .*train_000.*\.png"):
+        syn.generate(tmp_path / "set", num_train=1, num_val=0, num_test=0, frames=6, size=16, workers=1)
+    assert not (tmp_path / "set" / ".complete").exists()
