@@ -223,7 +223,9 @@ def tensor_peak_mb(step: "TrainStep") -> float:
 
 # -- training step ---------------------------------------------------------------------------------
 class TrainStep:
-    """One optimisation step of the LightningModule's model and objective (as ``trainer.fit`` runs it)."""
+    """One optimisation step of the LightningModule's model and objective: forward, loss, backward,
+    gradient clipping by norm, Adam. What ``trainer.fit`` adds around it is left out: the finite
+    loss and gradient checks (one host sync per step on a GPU), the collapse statistics and logging."""
 
     def __init__(self, module: MonoNeRFModule, optimizer, batch: dict, precision: str, clip_norm: float | None):
         self.module, self.optimizer, self.batch = module, optimizer, batch
