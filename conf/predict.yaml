@@ -16,7 +16,7 @@ device: auto             # auto (CUDA if available, else CPU) | cpu | cuda | cud
 fps: 10                  # frames kept per second of video (null: every frame)
 input_fps: null          # frame rate of an image folder (null: every image kept, timestamps at `fps`)
 max_frames: null         # keep only the first N kept frames
-size: null               # working [H, W] (multiples of 32), used only when the checkpoint stores none
+size: null               # working [H, W] (multiples of 32); null: the checkpoint's training resolution
 
 # camera: intrinsics, else camera_file, else the fov_deg guess
 intrinsics: null         # fx,fy,cx,cy in pixels at the input resolution; all < 2: normalised (fx, cx by W; fy, cy by H)

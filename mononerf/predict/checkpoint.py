@@ -34,16 +34,17 @@ def working_size(value, where: str) -> tuple[int, int]:
 
 
 def load_checkpoint(path: str | Path, device: torch.device, size=None) -> Loaded:
-    """Read a checkpoint of ``train.py``; ``size`` is used when it stores no ``image_size``."""
+    """Read a checkpoint of ``train.py``; the working size is ``size`` when given (as evaluation's
+    ``image_size=``), else the ``image_size`` the checkpoint's data module stores."""
     try:
         module, checkpoint = load_module(path, device)
     except CheckpointError as err:
         raise PredictError(str(err)) from None
     data = checkpoint.get("datamodule_hyper_parameters") or {}
-    if data.get("image_size") is not None:
-        working, from_checkpoint = working_size(data["image_size"], f"ckpt_path={path} image_size"), True
-    elif size is not None:
+    if size is not None:
         working, from_checkpoint = working_size(size, f"size={size}"), False
+    elif data.get("image_size") is not None:
+        working, from_checkpoint = working_size(data["image_size"], f"ckpt_path={path} image_size"), True
     else:
         raise PredictError(f"ckpt_path={path}: the checkpoint stores no working resolution; pass size=[H,W]")
     return Loaded(module, working, from_checkpoint, str(data.get("resize", "squash")))

@@ -80,6 +80,14 @@ def test_single_image_gives_depth_and_novel_views_only(tmp_path, tiny_checkpoint
         run(tmp_path / "again", tiny_checkpoint, image, "finetune_steps=1")
 
 
+def test_size_gives_another_working_resolution(tmp_path, tiny_checkpoint, scene_frames):
+    image = tmp_path / "frame.png"
+    iio.imwrite(image, scene_frames[0])
+    summary = run(tmp_path / "out", tiny_checkpoint, image, "size=[96,128]")  # the checkpoint's is 64x64
+    assert summary["working_size"] == [96, 128]
+    assert iio.imread(tmp_path / "out" / "depth" / "frame.png").shape == (96, 128)
+
+
 def test_finetuning_reports_before_and_after(tmp_path, tiny_checkpoint, scene_video):
     before = torch.load(tiny_checkpoint, map_location="cpu", weights_only=False)["state_dict"]
     summary = run(tmp_path, tiny_checkpoint, scene_video, "finetune_steps=2", "lr=1e-3", "max_frames=4")
