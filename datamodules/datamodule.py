@@ -150,7 +150,8 @@ class VideoDataModule(L.LightningDataModule):
         if folder not in self._folders:
             report = SplitReport(folder)
             names = self.layout.sequence_names(folder)
-            self._folders[folder] = re10k.load_sequences(self.layout, folder, names, report, self.hparams.depth_units), report
+            sequences = re10k.load_sequences(self.layout, folder, names, report, self.hparams.depth_units)
+            self._folders[folder] = sequences, report
         sequences, report = self._folders[folder]
         return sequences, copy.deepcopy(report)
 

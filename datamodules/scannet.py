@@ -97,7 +97,8 @@ def _colour_size(frames: list[Path]) -> tuple[int, int]:
             return read_rgb(frame).shape[:2]
         except FrameReadError as err:
             problems.append(err)
-    raise FrameReadError(f"none of its first {len(problems)} colour frames can be read ({problems[-1] if problems else 'no frames'})")
+    last = problems[-1] if problems else "no frames"
+    raise FrameReadError(f"none of its first {len(problems)} colour frames can be read ({last})")
 
 
 def _normalised_intrinsics(scene_dir: Path, frames: list[Path]) -> np.ndarray:

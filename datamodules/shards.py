@@ -199,7 +199,8 @@ class ShardDataModule(L.LightningDataModule):
         try:
             self.meta = json.loads(meta_path.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError):
-            raise format_error(meta_path, None, "not readable JSON (a conversion cut off while writing it?); run it again") from None
+            problem = "not readable JSON (a conversion cut off while writing it?); run it again"
+            raise format_error(meta_path, None, problem) from None
         if self.meta.get("format") != FORMAT:
             raise format_error(meta_path, None, f"format {self.meta.get('format')!r}, this reader reads {FORMAT!r}")
         if not self.meta.get("complete"):
@@ -228,7 +229,8 @@ class ShardDataModule(L.LightningDataModule):
 
 
 # ------------------------------------------------------------------------------- command line
-BYTE_UNITS = {"": 1, "b": 1, "k": 10**3, "kb": 10**3, "m": 10**6, "mb": 10**6, "g": 10**9, "gb": 10**9, "t": 10**12, "tb": 10**12}
+BYTE_UNITS = {"": 1, "b": 1, "k": 10**3, "kb": 10**3, "m": 10**6, "mb": 10**6,
+              "g": 10**9, "gb": 10**9, "t": 10**12, "tb": 10**12}
 
 
 def parse_bytes(text: str) -> int | None:

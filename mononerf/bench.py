@@ -564,8 +564,9 @@ def bench_data(cfg: DictConfig, batches: int, shards: Path | None = None) -> dic
             convert(folders, shards, num_workers=max(int(cfg.data.num_workers), 1))
             result["conversion_s"] = round(time.perf_counter() - start, 2)
         d = cfg.data
-        sharded = ShardDataModule(str(shards), image_size=d.image_size, resize=d.resize, mirror=d.mirror, colour_jitter=d.colour_jitter,
-                                  batch_size=d.batch_size, num_workers=int(d.num_workers), seed=d.seed)
+        sharded = ShardDataModule(str(shards), image_size=d.image_size, resize=d.resize, mirror=d.mirror,
+                                  colour_jitter=d.colour_jitter, batch_size=d.batch_size,
+                                  num_workers=int(d.num_workers), seed=d.seed)
         result["shards"] = {"root": str(shards), **clips_per_s(sharded, batches)}
     return result
 
