@@ -44,19 +44,20 @@ class ParameterSnapshots(pl.Callback):
         self.after.append(torch.cat([p.detach().flatten().clone() for p in pl_module.parameters()]))
 
 
-def fit(module: MonoNeRFModule, batches: list[dict], snapshots: ParameterSnapshots) -> None:
+def fit(module: MonoNeRFModule, batches: list[dict], snapshots: ParameterSnapshots, precision: str = "32-true") -> None:
     trainer = pl.Trainer(
         max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
-        enable_model_summary=False, callbacks=[snapshots], accelerator="cpu",
+        enable_model_summary=False, callbacks=[snapshots], accelerator="cpu", precision=precision,
     )
     trainer.fit(module, DataLoader(batches, batch_size=None))
 
 
-def test_non_finite_loss_steps_are_skipped_then_training_stops(clip_batch, capsys):
+@pytest.mark.parametrize("precision", ["32-true", "16-mixed"])  # 16-mixed: its gradient scaler checks the gradients
+def test_non_finite_loss_steps_are_skipped_then_training_stops(clip_batch, capsys, precision):
     good, bad = clip_batch, poisoned(clip_batch)
     module, snapshots = small_module(max_bad_steps=3), ParameterSnapshots()
     with pytest.raises(FloatingPointError, match=r"3 consecutive non-finite steps .*applied no update"):
-        fit(module, [good, bad, good, bad, bad, bad, good], snapshots)
+        fit(module, [good, bad, good, bad, bad, bad, good], snapshots, precision)  # stops at the 3rd bad in a row
     out = capsys.readouterr().out
     assert "non-finite loss at step 1" in out and clip_batch["sequence"][0] in out
     assert module.skipped_steps == 4

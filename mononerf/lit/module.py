@@ -63,7 +63,8 @@ class MonoNeRFModule(pl.LightningModule):
 
     # -- training ------------------------------------------------------------------------------
     def training_step(self, batch: dict, batch_idx: int):
-        self._batch_frames = list(zip(batch.get("sequence", []), [ids[0] for ids in batch.get("frame_ids", [])]))
+        sources = [ids[int(s)] for ids, s in zip(batch.get("frame_ids", []), batch.get("source_index", []))]
+        self._batch_frames = list(zip(batch.get("sequence", []), sources))  # (sequence, source frame) per item
         out = self.model(batch)
         terms = self.objective(batch, out)
         if not self._finite_on_all_ranks(terms["total"]):
@@ -127,6 +128,7 @@ class MonoNeRFModule(pl.LightningModule):
         and lowers its scale; this check would keep it from doing so.
         """
         if self._trainer is not None and getattr(self.trainer.precision_plugin, "scaler", None) is not None:
+            self.bad_steps = 0  # the loss was finite (a non-finite one is skipped before backward)
             return
         params = [p for p in self.parameters() if p.grad is not None]
         if params and not torch.isfinite(torch.stack([p.grad.norm() for p in params])).all():
@@ -145,7 +147,7 @@ class MonoNeRFModule(pl.LightningModule):
         copy = batch["images"][:, out["source_index"]].repeat_interleave(len(out["target_index"]), 0)
         self.val_psnr(rendered, targets)
         self.val_psnr_copy(copy, targets)
-        self.val_loss(terms["total"])
+        self.val_loss(terms["total"], weight=batch["images"].shape[0])  # a short last batch weighs less
         self.log_dict(
             {"val/psnr": self.val_psnr, "val/psnr_copy_source": self.val_psnr_copy, "val/loss": self.val_loss},
             batch_size=batch["images"].shape[0],

@@ -6,9 +6,10 @@
 - ``simd.h``: what both share, the SIMD vector types and the vectorised exp / expm1.
 
 They are compiled together with the C++ compiler and ninja (about a minute; cached in torch's
-extension folder under a name that includes a hash of the CPU model and its instruction set, since
-the build uses ``-march=native``: nodes of a cluster sharing one home directory each get their own
-build). Where they cannot be built, ``load()`` is False, one warning says why, and the callers use
+extension folder under a name that hashes the CPU model and its instruction set, since the build
+uses ``-march=native``, so nodes of a cluster sharing one home directory each get their own build;
+and the torch version, this folder's path and the sources, so a torch upgrade rebuilds and two
+checkouts never load each other's library). Where they cannot be built, ``load()`` is False, one warning says why, and the callers use
 their PyTorch equivalents.
 """
 
@@ -21,6 +22,7 @@ from pathlib import Path
 log = logging.getLogger(__name__)
 HERE = Path(__file__).parent
 SOURCES = (HERE / "warp_composite.cpp", HERE / "elu.cpp")
+HEADERS = (HERE / "simd.h",)
 
 
 def cpuinfo() -> dict[str, str]:
@@ -39,11 +41,15 @@ def cpuinfo() -> dict[str, str]:
     return fields
 
 
-def cpu_tag() -> str:
-    """8 hex digits identifying this CPU's model and instruction-set flags."""
+def build_tag() -> str:
+    """8 hex digits identifying a build: this CPU's model and instruction-set flags, the torch
+    version, where the sources are and what they hold."""
+    import torch
+
     info = cpuinfo()
     keys = ("model name", "flags", "Features", "CPU part")
-    text = "|".join([platform.machine(), platform.processor(), *(info.get(key, "") for key in keys)])
+    text = "|".join([platform.machine(), platform.processor(), *(info.get(key, "") for key in keys),
+                     torch.__version__, str(HERE), *(path.read_text() for path in (*SOURCES, *HEADERS))])
     return hashlib.sha1(text.encode()).hexdigest()[:8]
 
 
@@ -54,7 +60,7 @@ def load() -> bool:
         from torch.utils.cpp_extension import load as build
 
         build(
-            name=f"mononerf_native_{cpu_tag()}",
+            name=f"mononerf_native_{build_tag()}",
             sources=[str(source) for source in SOURCES],
             extra_include_paths=[str(HERE)],
             extra_cflags=["-O3", "-march=native", "-fopenmp"],

@@ -148,8 +148,8 @@ struct Taps {
     mx = (ix > zero) & (ix < xmax) ? splat<V>(scalar_t(W) / 2) : zero;
     inside = (ix > -1) & (ix < scalar_t(W)) & (iy > -1) & (iy < scalar_t(H)) ? splat<V>(1) : zero;
     my = (iy > zero) & (iy < ymax) ? splat<V>(scalar_t(H) / 2) : zero;
-    ix = ix < zero ? zero : (ix > xmax ? xmax : ix);
-    iy = iy < zero ? zero : (iy > ymax ? ymax : iy);
+    ix = ix > zero ? (ix < xmax ? ix : xmax) : zero;  // a NaN coordinate (every comparison false) to 0:
+    iy = iy > zero ? (iy < ymax ? iy : ymax) : zero;  // its taps stay inside the plane
     x0 = __builtin_convertvector(ix, I);  // ≥ 0: floor
     y0 = __builtin_convertvector(iy, I);
     x0 += x0 == W - 1;  // −1 on the last column (a true comparison is −1)

@@ -19,6 +19,7 @@ import os
 from functools import cache
 
 import torch
+from torch.autograd.function import once_differentiable
 
 from mononerf import native
 
@@ -74,6 +75,7 @@ class WarpComposite(torch.autograd.Function):
         return image, depth, opacity, valid
 
     @staticmethod
+    @once_differentiable  # the kernel's backward is not itself differentiable: a double backward raises
     def backward(ctx, g_image, g_depth, g_opacity, _):
         grads = [g.contiguous() for g in (g_image, g_depth, g_opacity)]  # unused outputs come as zeros
         # The rays' and planes' geometry (u, v, gaps, scale, numer, denom) is fixed where the pose is

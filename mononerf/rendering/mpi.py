@@ -298,7 +298,7 @@ def render_target(
         valid_planes = count_valid_planes(u, v, mpi.disparity, numer, denom, (height, width)).view(B, 1, height, width)
         grid = torch.addcmul(u[:, None], mpi.disparity[:, :, None, None], v[:, None])  # (B, D, HW, 2)
         warped = F.grid_sample(
-            mpi.rgba.view(B * D, 4, height, width),
+            mpi.rgba.reshape(B * D, 4, height, width),  # a view where the planes are contiguous
             grid.view(B * D, height, width, 2),
             mode="bilinear",
             padding_mode="border",

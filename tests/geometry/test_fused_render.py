@@ -102,6 +102,26 @@ def test_fused_gradients_behind_opaque_content_match_the_pytorch_path(pose_grad)
     assert (g_sigma[g_sigma_ref == 0] == 0).all()  # exactly (a clamped e^-80 taken as live leaves ~1e-29)
 
 
+def test_non_finite_source_intrinsics_render_without_crashing():
+    """NaN or inf grid coordinates (here from the source's K) clamp to the border like any other:
+    the kernel reads inside the planes, whatever it renders there."""
+    rgb, sigma, disparity, K = _scene(torch.float32, H=24, W=70)
+    for bad in (float("nan"), float("inf")):
+        K_src = K.clone()
+        K_src[:, 0, 0] = bad
+        out = render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K_src, K, _poses(torch.zeros(6)))
+        out["rgb"].sum().backward()
+        assert out["rgb"].shape == (2, 3, 24, 70) and rgb.grad.shape == rgb.shape
+
+
+def test_a_double_backward_through_the_kernel_raises():
+    rgb, sigma, disparity, K = _scene(torch.float64)
+    out = render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, _poses(torch.zeros(6, dtype=torch.float64)))
+    (g_sigma,) = torch.autograd.grad(out["rgb"].square().sum(), sigma, create_graph=True)
+    with pytest.raises(RuntimeError, match="marked with @once_differentiable"):
+        g_sigma.sum().backward()
+
+
 @pytest.mark.parametrize("size", [(13, 15), (24, 70)])
 @pytest.mark.parametrize("dtype, atol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
 @pytest.mark.parametrize("pixel_major", [False, True])
