@@ -57,7 +57,7 @@ def train(cfg: DictConfig, ckpt_path: str | None) -> dict:
     log.info("run folder: %s", cfg.paths.output_dir)
     trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
-    if cfg.get("eval_tasks"):
+    if cfg.get("eval_tasks") and trainer.is_global_zero:  # once, not on every DDP process
         last = Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt"
         metrics.update(evaluate_after_training(cfg, str(last)))
     return metrics

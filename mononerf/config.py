@@ -53,7 +53,7 @@ def validate_model(model: DictConfig):
     lo, hi = float(model.min_depth), float(model.max_depth)
     _require(0 < lo < hi, f"model.min_depth/max_depth must satisfy 0 < min_depth < max_depth, got {lo}/{hi}")
     check_integer(model.num_scales, "model.num_scales", 1, 4)
-    check_integer(model.get("min_valid_planes", 1), "model.min_valid_planes", 1, planes)
+    check_integer(model.get("min_valid_planes", 2), "model.min_valid_planes", 1, planes)
     chunk = model.get("mpi_decoder", {}).get("plane_chunk")
     if chunk is not None:
         check_integer(chunk, "model.mpi_decoder.plane_chunk", 1)
@@ -156,7 +156,7 @@ def module_kwargs(cfg: DictConfig) -> dict:
 # Model settings a run may resume with other values of: speed and memory knobs (they never change
 # the function computed) and settings used only to initialise weights the checkpoint replaces.
 RESUMABLE_CHANGES = (
-    "mpi_decoder.channels_last", "mpi_decoder.plane_chunk", "mpi_decoder.checkpoint", "max_bad_steps",
+    "mpi_decoder.channels_last", "mpi_decoder.plane_chunk", "mpi_decoder.checkpoint",
     "depth_encoder.pretrained", "pose_encoder.pretrained", "mpi_decoder.sigma_bias",
 )
 
@@ -175,8 +175,10 @@ def _flat(tree: dict, prefix: str = "") -> dict:
 def check_resumable(cfg: DictConfig, ckpt_path: str) -> None:
     """``ConfigError`` when the checkpoint to resume was trained with another model (any ``model.*``
     setting but ``RESUMABLE_CHANGES``, calibration included; ``CheckpointError`` when it is no
-    usable checkpoint); a warning naming the loss, optimizer and scheduler settings that differ (the
-    optimizer's state, learning rate included, comes from the checkpoint)."""
+    usable checkpoint); a warning naming the loss, optimizer and scheduler settings that differ. The
+    loss settings of ``cfg`` apply from the resumed step on; the optimizer's and the scheduler's are
+    restored from the checkpoint with their states (learning rate, milestones), so changing those
+    takes another run."""
     hparams = read_checkpoint(ckpt_path)["hyper_parameters"]
     wanted = module_kwargs(cfg)
     trained = _flat({**hparams["net"], "calibration": hparams.get("calibration", True)})
@@ -193,7 +195,10 @@ def check_resumable(cfg: DictConfig, ckpt_path: str) -> None:
         )
     for group in ("loss", "optimizer", "scheduler"):
         if hparams.get(group) != wanted[group]:
-            log.warning("resuming %s with other %s settings (%s -> %s)", ckpt_path, group, hparams.get(group), wanted[group])
+            effect = ("they apply from here" if group == "loss" else
+                      "the checkpoint's are restored with its state, so they do not apply (start another run for them)")
+            log.warning("resuming %s with other %s settings (%s -> %s): %s", ckpt_path, group, hparams.get(group),
+                        wanted[group], effect)
 
 
 def build_module(cfg: DictConfig) -> MonoNeRFModule:

@@ -1,4 +1,6 @@
-"""Mixed-precision boundaries: geometry, rendering and losses run in float32 under autocast."""
+"""Mixed-precision boundaries: the depth backbone, the pose encoder, the disparity heads, geometry,
+rendering and losses run in float32 under autocast; the disparity and MPI decoders' convolutions in
+its lower precision."""
 
 import dataclasses
 import functools

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from hydra.core.hydra_config import HydraConfig
+from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig
 
 from mononerf.config import ConfigError
@@ -83,19 +84,22 @@ def finished(cfg: DictConfig) -> Optional[dict]:
 
 def run_job(cfg: DictConfig, train_fn: Callable[[DictConfig], dict]) -> dict:
     """``train_fn(cfg)`` unless ``ckpt_path=last`` and the run folder's job is finished (then its
-    stored metrics); writes ``done.json`` or, when ``train_fn`` raises, ``failed.json``."""
+    stored metrics); writes ``done.json`` or, when ``train_fn`` raises, ``failed.json`` (global rank
+    0 only: Lightning's DDP processes run the job too, without the evaluation's metrics)."""
     if cfg.get("ckpt_path") == "last":
         record = finished(cfg)
         if record is not None:
             log.info("%s: finished job (%s), not trained again", cfg.paths.output_dir, DONE)
             return record["metrics"]
-    run_dir = Path(cfg.paths.output_dir)
-    for stale in (DONE, FAILED):
+    run_dir, writer = Path(cfg.paths.output_dir), rank_zero_only.rank == 0
+    for stale in (DONE, FAILED) if writer else ():
         (run_dir / stale).unlink(missing_ok=True)
     try:
         metrics = train_fn(cfg)
     except Exception:
-        write_json(run_dir / FAILED, {**_record(cfg), "error": traceback.format_exc()})
+        if writer:
+            write_json(run_dir / FAILED, {**_record(cfg), "error": traceback.format_exc()})
         raise
-    write_json(run_dir / DONE, {**_record(cfg), "metrics": metrics})
+    if writer:
+        write_json(run_dir / DONE, {**_record(cfg), "metrics": metrics})
     return metrics

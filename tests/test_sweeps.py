@@ -105,6 +105,14 @@ def test_run_job_skips_finished_jobs_and_records_failures(tmp_path):
     assert "RuntimeError: out of memory" in json.loads((run_dir / sweep.FAILED).read_text())["error"]
 
 
+def test_only_global_rank_zero_records_the_job(tmp_path, monkeypatch):
+    """Lightning's DDP processes run the job as well; their metrics lack the evaluation's."""
+    monkeypatch.setattr(sweep.rank_zero_only, "rank", 1)
+    cfg = fake_cfg(tmp_path, ckpt_path=None)
+    assert sweep.run_job(cfg, lambda cfg: {"val/loss": 0.5}) == {"val/loss": 0.5}
+    assert not any(Path(cfg.paths.output_dir).glob("*.json"))
+
+
 RESULTS = {  # task -> (metrics, baseline) of a fabricated job; psnr and abs_rel get the plane count added
     "depth": ({"abs_rel": 0.1, "a1": 0.9}, {"abs_rel": 0.3, "a1": 0.5}),
     "pose": ({"ate_rmse": 0.01}, {"ate_rmse": 0.2, "constant_velocity_ate_rmse": 0.05}),

@@ -45,8 +45,10 @@ class MnasNetBackbone(nn.Module):
                 module.momentum = BN_MOMENTUM
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self.eval()  # the probe must not move the batch-norm statistics (ImageNet's, when pretrained)
         with torch.no_grad():
             self.channels = [f.shape[1] for f in self.forward(torch.zeros(1, 3, 64, 64))]
+        self.train()
 
     @full_precision
     def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
@@ -85,8 +87,12 @@ class DisparityDecoder(nn.Module):
                 x = torch.cat([x, features[i - 1]], dim=1)
             x = self.up1[k](x)
             if i < self.num_scales:
-                outputs[i] = torch.sigmoid(self.heads[i](x))
+                outputs[i] = self._disparity(i, x)
         return outputs
+
+    @full_precision  # the disparity is geometry: not rounded to bf16 under autocast
+    def _disparity(self, scale: int, x: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.heads[scale](x))
 
 
 class DepthEncoder(nn.Module):

@@ -111,7 +111,7 @@ class MonoNeRF(nn.Module):
         Returns a dict with, per scale s (lists of length ``num_scales``):
             ``mono_disp`` (B,1,h,w), ``mono_depth`` (B,1,h,w): monocular prediction D_s;
             ``source`` (render dict at the source, incl. ``depth`` = D̂_s);
-            ``target`` (render dict for the M targets, batch B·M, target-major within each item);
+            ``target`` (render dict for the M targets, batch B·M, item-major: row b·M + m is item b's target m);
         and ``T_s2t`` (B,M,4,4), ``pose_vec`` (B,M,6), ``source_index``, ``target_index`` (M,).
         """
         images, K = batch["images"], batch["K"]

@@ -170,6 +170,9 @@ def test_depth_encoder_batchnorm_uses_pytorch_momentum():
     assert stock and max(stock) < 1e-3  # what is being corrected
     ours = [m.momentum for m in DepthEncoder(width=0.5).modules() if isinstance(m, torch.nn.BatchNorm2d)]
     assert len(ours) > 40 and set(ours) == {BN_MOMENTUM} and BN_MOMENTUM == 0.1
+    built = DepthEncoder(width=0.5)  # its constructor runs the backbone once to read the channels
+    norms = [m for m in built.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert built.training and all(m.num_batches_tracked == 0 and (m.running_var == 1).all() for m in norms)
 
 
 def test_encoders_run_in_float32_and_the_mpi_decoder_in_bf16_under_autocast():
@@ -191,6 +194,15 @@ def test_encoders_run_in_float32_and_the_mpi_decoder_in_bf16_under_autocast():
         assert ours.dtype == torch.float32 and torch.equal(ours, ref)
     assert T_bf16.dtype == torch.float32 and torch.equal(T_bf16, T)
     assert mpi.rgb.dtype == torch.bfloat16
+
+
+def test_the_monocular_disparity_and_depth_are_float32_under_autocast():
+    from mononerf.models.depth_encoder import DepthEncoder
+
+    encoder = DepthEncoder(width=0.5, num_scales=2).eval()
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        out = encoder(torch.rand(1, 3, 64, 64))
+    assert {t.dtype for t in out["disp"] + out["depth"]} == {torch.float32}
 
 
 def test_pose_encoder_sees_the_earlier_frame_first_with_time_order():
