@@ -72,6 +72,24 @@ def test_resume_continues_step_learning_rate_and_metrics(synthetic_root, tmp_pat
     assert len(validated) >= 3 and all(0 < float(r["val/psnr"]) < 60 and r.get("val/psnr_copy_source") for r in validated)
 
 
+def test_a_resumed_run_replaces_the_rows_logged_after_its_checkpoint(tmp_path):
+    """A run killed after flushing step 5's row but checkpointed at step 3 logs steps 3-5 again."""
+    from mononerf.lit.loggers import ResumableCSVLogger
+
+    killed = ResumableCSVLogger(tmp_path, name="csv", version=0)
+    for step in range(6):
+        killed.log_metrics({"train/loss": 1.0 + step}, step=step)
+    killed.save()
+    resumed = ResumableCSVLogger(tmp_path, name="csv", version=0)
+    for step in range(3, 5):
+        resumed.log_metrics({"train/loss": 2.0 * step, "val/psnr": 20.0}, step=step)
+    resumed.save()
+    with open(tmp_path / "csv" / "version_0" / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["step"]) for r in rows] == [0, 1, 2, 3, 4]
+    assert [float(r["train/loss"]) for r in rows] == [1.0, 2.0, 3.0, 6.0, 8.0] and rows[0]["val/psnr"] == ""
+
+
 def _stderr_of_failing_train(tmp_path, synthetic_root, *overrides: str) -> str:
     proc = subprocess.run(
         [sys.executable, "train.py", *tiny(tmp_path, synthetic_root, *overrides)], cwd=ROOT, capture_output=True, text=True
