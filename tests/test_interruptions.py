@@ -89,6 +89,40 @@ def test_non_finite_gradients_are_dropped_before_the_update(clip_batch, capsys):
     assert all(torch.isfinite(p).all() for p in module.parameters())
 
 
+class Draws(pl.LightningModule):
+    """Records a random number per training step; its validation draws some too."""
+
+    def __init__(self):
+        super().__init__()
+        self.weight, self.draws = torch.nn.Parameter(torch.zeros(1)), []
+
+    def training_step(self, batch, batch_idx):
+        self.draws.append(torch.rand(1).item())
+        return (self.weight * batch).sum()
+
+    def validation_step(self, batch, batch_idx):
+        torch.rand(3)
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=0.1)
+
+
+def test_validation_does_not_move_the_training_random_stream():
+    from mononerf.lit.callbacks import RNGStateCheckpoint
+
+    draws = []
+    for every in (None, 2):  # without validation, and validating every 2 steps
+        torch.manual_seed(0)
+        module = Draws()
+        trainer = pl.Trainer(max_steps=6, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                             enable_model_summary=False, callbacks=[RNGStateCheckpoint()], accelerator="cpu",
+                             num_sanity_val_steps=0, val_check_interval=every or 1, limit_val_batches=2 if every else 0)
+        data = DataLoader(torch.ones(12, 1), batch_size=1)
+        trainer.fit(module, data, DataLoader(torch.ones(4, 1), batch_size=1))
+        draws.append(module.draws)
+    assert len(draws[0]) == 6 and draws[1] == draws[0]
+
+
 # ------------------------------------------------------------------------------- interruptions
 def train_command(data_root: Path, log_dir: Path, run_name: str, *extra: str) -> list[str]:
     return [

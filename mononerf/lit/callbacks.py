@@ -89,8 +89,9 @@ class RNGStateCheckpoint(pl.Callback):
     """Makes a resumed run draw the same random numbers as an uninterrupted one.
 
     Checkpoints carry the torch (CPU and CUDA), NumPy and Python RNG states, restored when training
-    starts; validation runs on a saved copy of the state, so it does not move the training stream
-    (stratified planes, auto-masking noise) whether or not it is repeated after a resume.
+    starts. The state after each training batch is kept and put back when a validation ends, so
+    validation (its loader draws a seed before ``on_validation_start``) does not move the training
+    stream (stratified planes, auto-masking noise) whether or not it is repeated after a resume.
     """
 
     def __init__(self):
@@ -112,8 +113,13 @@ class RNGStateCheckpoint(pl.Callback):
             _set_rng_states(self._loaded)
             self._loaded = None
 
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+        self._outside_validation = _collect_rng_states()  # before a validation after this batch starts
+
     def on_validation_start(self, trainer, pl_module):
-        self._outside_validation = _collect_rng_states()
+        if self._outside_validation is None:  # the sanity check, before any training batch
+            self._outside_validation = _collect_rng_states()
 
     def on_validation_end(self, trainer, pl_module):
         _set_rng_states(self._outside_validation)
+        self._outside_validation = None
