@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import lightning.pytorch as pl
+from lightning.pytorch.plugins.precision import MixedPrecision
 import pytest
 import torch
 from torch.utils.data import DataLoader
@@ -44,20 +45,23 @@ class ParameterSnapshots(pl.Callback):
         self.after.append(torch.cat([p.detach().flatten().clone() for p in pl_module.parameters()]))
 
 
-def fit(module: MonoNeRFModule, batches: list[dict], snapshots: ParameterSnapshots, precision: str = "32-true") -> None:
+def fit(module: MonoNeRFModule, batches: list[dict], snapshots: ParameterSnapshots, fp16: bool = False) -> None:
+    """One epoch over ``batches``; ``fp16``: 16-bit mixed precision with a gradient scaler (Lightning
+    maps ``precision="16-mixed"`` on a CPU to bf16, which has none)."""
+    plugins = [MixedPrecision("16-mixed", "cpu", scaler=torch.amp.GradScaler("cpu"))] if fp16 else []
     trainer = pl.Trainer(
         max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
-        enable_model_summary=False, callbacks=[snapshots], accelerator="cpu", precision=precision,
+        enable_model_summary=False, callbacks=[snapshots], accelerator="cpu", plugins=plugins,
     )
     trainer.fit(module, DataLoader(batches, batch_size=None))
 
 
-@pytest.mark.parametrize("precision", ["32-true", "16-mixed"])  # 16-mixed: its gradient scaler checks the gradients
-def test_non_finite_loss_steps_are_skipped_then_training_stops(clip_batch, capsys, precision):
+@pytest.mark.parametrize("fp16", [False, True])  # fp16: the gradient scaler checks the gradients instead
+def test_non_finite_loss_steps_are_skipped_then_training_stops(clip_batch, capsys, fp16):
     good, bad = clip_batch, poisoned(clip_batch)
     module, snapshots = small_module(max_bad_steps=3), ParameterSnapshots()
     with pytest.raises(FloatingPointError, match=r"3 consecutive non-finite steps .*applied no update"):
-        fit(module, [good, bad, good, bad, bad, bad, good], snapshots, precision)  # stops at the 3rd bad in a row
+        fit(module, [good, bad, good, bad, bad, bad, good], snapshots, fp16)  # stops at the 3rd bad in a row
     out = capsys.readouterr().out
     assert "non-finite loss at step 1" in out and clip_batch["sequence"][0] in out
     assert module.skipped_steps == 4
