@@ -32,6 +32,7 @@ import lightning as L
 import numpy as np
 from litdata import StreamingDataLoader, StreamingDataset, optimize
 
+from datamodules.cli import count
 from datamodules.dataset import ClipDataset, collate_samples, frames_sample
 from datamodules.errors import DATA_ERRORS, DataConfigError, DataWarning, FrameReadError, format_error
 from datamodules.image_io import decode_rgb
@@ -233,17 +234,19 @@ BYTE_UNITS = {"": 1, "b": 1, "k": 10**3, "kb": 10**3, "m": 10**6, "mb": 10**6,
               "g": 10**9, "gb": 10**9, "t": 10**12, "tb": 10**12}
 
 
-def parse_bytes(text: str) -> int | None:
-    """``64MB``, ``512k``, ``1.5GB`` or ``1000000`` as a positive number of bytes (decimal units,
-    as LitData reads them), or None. LitData's own parser is private and fails only once
-    conversion has started."""
+def byte_size(text: str) -> int:
+    """argparse type: ``64MB``, ``512k``, ``1.5GB`` or ``1000000`` as a positive number of bytes
+    (decimal units, as LitData reads them; its own parser is private and fails only once
+    conversion has started)."""
     number = text.strip().lower().rstrip("bkmgt")
     unit = text.strip().lower()[len(number):]
     try:
         value = float(number) * BYTE_UNITS[unit]
     except (ValueError, KeyError):
-        return None
-    return int(value) if value >= 1 and math.isfinite(value) else None
+        value = math.nan
+    if not (value >= 1 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a size such as 64MB, 512KB or 1000000 (bytes), got {text!r}")
+    return int(value)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -254,23 +257,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--from", dest="kind", required=True, choices=("re10k", "scannet"), help="dataset layout")
     parser.add_argument("--root", required=True, help="dataset root (as data.root)")
     parser.add_argument("--to", dest="out", required=True, help="output folder of the shards")
-    parser.add_argument("--clip-length", type=int, default=3, help="frames per clip (>= 2)")
-    parser.add_argument("--interval", type=int, default=5, help="listed frames between clip frames (>= 1)")
+    parser.add_argument("--clip-length", type=count(2), default=3, help="frames per clip (>= 2)")
+    parser.add_argument("--interval", type=count(1), default=5, help="listed frames between clip frames (>= 1)")
     parser.add_argument("--ratio", type=float, default=1.0, help="fraction of training sequences kept")
     parser.add_argument("--val-fraction", type=float, default=0.05, help="held out as val without a val split")
     parser.add_argument("--split-file", action="append", default=[], metavar="ROLE=PATH", help="ScanNet scene lists")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--chunk-bytes", default="64MB", help="target chunk size")
-    parser.add_argument("--workers", type=int, default=1, help="conversion processes")
-    args = parser.parse_args(argv)
-    for flag, value, minimum in (("--clip-length", args.clip_length, 2), ("--interval", args.interval, 1), ("--workers", args.workers, 1)):
-        if value < minimum:
-            parser.error(f"{flag} must be at least {minimum}, got {value}")
-    chunk_bytes = parse_bytes(args.chunk_bytes)
-    if chunk_bytes is None:
-        parser.error(f"--chunk-bytes must be a size such as 64MB, 512KB or 1000000 (bytes), got {args.chunk_bytes!r}")
-    args.chunk_bytes = chunk_bytes
-    return args
+    parser.add_argument("--chunk-bytes", type=byte_size, default="64MB", help="target chunk size")
+    parser.add_argument("--workers", type=count(1), default=1, help="conversion processes")
+    return parser.parse_args(argv)
 
 
 def main(argv=None) -> dict:

@@ -26,6 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from datamodules.cli import count
 from datamodules.re10k import parse_camera_file, w2c_to_c2w, write_camera_file
 
 FPS = 30
@@ -789,7 +790,6 @@ def _prepare_output(out: Path) -> None:
     (out / "meta.json").write_text(json.dumps({"generator": "datamodules.synthetic", "complete": False}))
 
 
-
 def generate(out: str | Path, layout: str = "re10k", num_train: int = 32, num_val: int = 4,
              num_test: int = 8, frames: int = 48, size: int = 128, seed: int = 0,
              workers: int = 2) -> dict:
@@ -907,22 +907,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", default="data/synthetic", help="output folder (default %(default)s)")
     parser.add_argument("--layout", choices=("re10k", "scannet", "both"), default="re10k",
                         help="RealEstate10K layout, ScanNet export layout under <out>/scannet, or both")
-    parser.add_argument("--num-train", type=int, default=32)
-    parser.add_argument("--num-val", type=int, default=4)
-    parser.add_argument("--num-test", type=int, default=8)
-    parser.add_argument("--frames", type=int, default=48, help="frames per sequence")
-    parser.add_argument("--size", type=int, default=128, help="image width = height in pixels")
+    parser.add_argument("--num-train", type=count(1), default=32)
+    parser.add_argument("--num-val", type=count(0), default=4)
+    parser.add_argument("--num-test", type=count(0), default=8)
+    parser.add_argument("--frames", type=count(6), default=48, help="frames per sequence")
+    parser.add_argument("--size", type=count(16), default=128, help="image width = height in pixels")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--workers", type=int, default=2, help="processes rendering sequences")
+    parser.add_argument("--workers", type=count(1), default=2, help="processes rendering sequences")
     parser.add_argument("--preview", metavar="PATH",
                         help="write a PNG preview; with a complete set at --out nothing is regenerated")
     args = parser.parse_args(argv)
     out = Path(args.out)
-    least = {"--num-train": (args.num_train, 1), "--num-val": (args.num_val, 0), "--num-test": (args.num_test, 0),
-             "--frames": (args.frames, 6), "--size": (args.size, 16), "--workers": (args.workers, 1)}
-    for flag, (value, minimum) in least.items():
-        if value < minimum:
-            parser.error(f"{flag} must be at least {minimum}, got {value}")
     if out.exists() and not out.is_dir():
         parser.error(f"--out {out}: exists and is not a folder")
     if args.preview is None or not (out / ".complete").exists():

@@ -41,6 +41,7 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils._pytree import tree_leaves
 from torch.utils.flop_counter import FlopCounterMode
 
+from datamodules.cli import count
 from datamodules.shards import ShardDataModule, convert
 from mononerf import native
 from mononerf.config import IMAGE_SIZE_RULE, module_kwargs, valid_image_size
@@ -656,15 +657,6 @@ def _cell(value, width: int) -> str:
     if value is None:
         return f"{'-':>{width}}"
     return f"{value:>{width}.3g}" if isinstance(value, float) else f"{value:>{width}}"
-
-
-def count(minimum: int):
-    """argparse type: a whole number of at least ``minimum``."""
-    def parse(text: str) -> int:
-        if not text.isdigit() or int(text) < minimum:
-            raise argparse.ArgumentTypeError(f"must be a whole number of at least {minimum}, got {text!r}")
-        return int(text)
-    return parse
 
 
 PARTS = ("train", "inference", "renderer", "data")

@@ -83,14 +83,14 @@ class MonoNeRFModule(pl.LightningModule):
         depth = out["mono_depth"][0].detach()
         rendered = out["source"][0]["depth"].detach()
         T = out["T_s2t"].detach()
-        t = T[..., :3, 3]  # (B, M, 3)
+        R, t = T[..., :3, :3], T[..., :3, 3]  # (B, M, 3, 3), (B, M, 3)
         net = self.model
         stats = {
             "stats/mono_disp_mean": (1.0 / depth).mean(),
             "stats/rendered_disp_mean": (1.0 / rendered.clamp_min(1e-3)).mean(),
             "stats/mono_at_limits": ((depth < net.min_depth * 1.05) | (depth > net.max_depth * 0.95)).float().mean(),
             "stats/translation_norm": t.norm(dim=-1).mean(),
-            "stats/rotation_deg": angle_error_mat(T[..., :3, :3], torch.eye(3, device=T.device, dtype=T.dtype).expand_as(T[..., :3, :3])).mean(),
+            "stats/rotation_deg": angle_error_mat(R, torch.eye(3, device=R.device, dtype=R.dtype).expand_as(R)).mean(),
         }
         if t.shape[0] > 1:  # one clip is its own mean
             mean_t = t.mean(dim=0, keepdim=True)

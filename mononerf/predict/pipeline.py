@@ -121,10 +121,11 @@ def say(message: str) -> None:
 def check_frames(cfg: DictConfig, count: int, kind: str) -> int:
     """The chosen frame; raises when the clip is too short for what was asked."""
     if kind != "image" and count < MIN_POSE_FRAMES:
-        limits = [f"fps={cfg.fps}"] if kind == "video" or cfg.input_fps is not None else []  # a folder's rate is input_fps
-        limits += [f"max_frames={cfg.max_frames}"] if cfg.max_frames is not None else []
-        kept = f"({', '.join(limits)})" if limits else "(every image of the folder)"
-        more = f"raise {' or '.join(limit.split('=')[0] for limit in limits)}" if limits else "add frames"
+        limits = {"fps": cfg.fps} if kind == "video" or cfg.input_fps is not None else {}  # a folder's rate is input_fps
+        if cfg.max_frames is not None:
+            limits["max_frames"] = cfg.max_frames
+        kept = f"({', '.join(f'{key}={value}' for key, value in limits.items())})" if limits else "(every image of the folder)"
+        more = f"raise {' or '.join(limits)}" if limits else "add frames"
         raise PredictError(
             f"input={cfg.input}: {count} frame(s) kept {kept}, the camera trajectory needs at least "
             f"{MIN_POSE_FRAMES}; {more}, or pass a single image for depth and novel views only"

@@ -1,13 +1,14 @@
 """LitData shards: the converter keeps every clip of the folder reader, bit for bit, and the
 streaming loader resumes mid-epoch."""
 
+import argparse
 import json
 
 import pytest
 import torch
 
 from datamodules.datamodule import VideoDataModule
-from datamodules.shards import ShardClips, ShardDataModule, main as convert_main, parse_bytes
+from datamodules.shards import ShardClips, ShardDataModule, main as convert_main, byte_size
 
 SIZE = (32, 32)
 
@@ -132,17 +133,21 @@ def test_the_converter_stops_with_one_line_naming_the_problem(tmp_path, syntheti
     for flag, value, least in (("--clip-length", "1", 2), ("--interval", "0", 1)):
         with pytest.raises(SystemExit):  # argparse: usage and the error, exit status 2
             convert_main(["--from", "re10k", "--root", str(synthetic_root), *out, flag, value])
-        assert f"{flag} must be at least {least}, got {value}" in capsys.readouterr().err
+        assert f"argument {flag}: must be a whole number of at least {least}, got '{value}'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         convert_main(["--from", "re10k", "--root", str(synthetic_root), *out, "--chunk-bytes", "lots"])
-    assert "--chunk-bytes must be a size such as 64MB" in capsys.readouterr().err
+    assert "argument --chunk-bytes: must be a size such as 64MB, 512KB or 1000000 (bytes), got 'lots'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("text, expected", [("64MB", 64 * 10**6), ("512k", 512_000), ("1.5GB", 1_500_000_000),
                                             ("1000000", 10**6), ("64 mb", 64 * 10**6), ("lots", None), ("0", None),
                                             ("-5MB", None), ("MB", None), ("inf", None), ("2mbb", None)])
 def test_chunk_sizes_are_read_as_litdata_reads_them(text, expected):
-    assert parse_bytes(text) == expected
+    if expected is None:
+        with pytest.raises(argparse.ArgumentTypeError, match="must be a size such as 64MB"):
+            byte_size(text)
+    else:
+        assert byte_size(text) == expected
 
 
 def test_jpeg_frames_decode_from_shards(shared_data, tmp_path):

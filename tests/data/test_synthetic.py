@@ -175,8 +175,10 @@ def test_refuses_to_overwrite_a_foreign_folder(tmp_path):
 
 @pytest.mark.parametrize(
     "flag, value, message",
-    [("--num-train", "0", "--num-train must be at least 1, got 0"), ("--num-test", "-1", "--num-test must be at least 0, got -1"),
-     ("--size", "-5", "--size must be at least 16, got -5"), ("--frames", "5", "--frames must be at least 6, got 5")],
+    [("--num-train", "0", "argument --num-train: must be a whole number of at least 1, got '0'"),
+     ("--num-test", "-1", "argument --num-test: must be a whole number of at least 0, got '-1'"),
+     ("--size", "-5", "argument --size: must be a whole number of at least 16, got '-5'"),
+     ("--frames", "5", "argument --frames: must be a whole number of at least 6, got '5'")],
 )
 def test_bad_generator_arguments_are_refused_before_writing(tmp_path, capsys, flag, value, message):
     from datamodules.synthetic import main
