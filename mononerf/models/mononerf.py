@@ -89,7 +89,7 @@ class MonoNeRF(nn.Module):
     ) -> torch.Tensor:
         """T_s2t (B,4,4) mapping source-camera points to target-camera points; ``target_first``
         (bool or (B,) bool): the target frame precedes the source in the video."""
-        return self.pose_encoder(source, target, target_first)[0]
+        return self.pose_encoder(source, target, target_first)
 
     def build_mpi(self, image: torch.Tensor) -> MPI:
         """Full-resolution MPI of source images (B,3,H,W)."""
@@ -112,7 +112,8 @@ class MonoNeRF(nn.Module):
             ``mono_disp`` (B,1,h,w), ``mono_depth`` (B,1,h,w): monocular prediction D_s;
             ``source`` (render dict at the source, incl. ``depth`` = D̂_s);
             ``target`` (render dict for the M targets, batch B·M, item-major: row b·M + m is item b's target m);
-        and ``T_s2t`` (B,M,4,4), ``pose_vec`` (B,M,6), ``source_index``, ``target_index`` (M,).
+        and ``T_s2t`` (B,M,4,4), ``source_index``, ``target_index`` (M,). Every item of the batch has
+        the same ``source_index`` (clips of one length, as the data module makes them).
         """
         images, K = batch["images"], batch["K"]
         seen = batch.get("network_images", images)  # what the encoders see (colour-jittered in training)
@@ -124,7 +125,7 @@ class MonoNeRF(nn.Module):
 
         enc, mpis = self.encode(source, seen[:, s])
         target_first = torch.tensor([j < s for j in targets], device=images.device).repeat(B)
-        T, vec = self.pose_encoder(seen[:, s].repeat_interleave(M, 0), seen[:, targets].flatten(0, 1), target_first)
+        T = self.pose_encoder(seen[:, s].repeat_interleave(M, 0), seen[:, targets].flatten(0, 1), target_first)
 
         out = {"mono_disp": enc["disp"], "mono_depth": enc["depth"], "source": [], "target": []}
         K_t = K[:, targets].flatten(0, 1)
@@ -139,10 +140,8 @@ class MonoNeRF(nn.Module):
             )
         out.update(
             T_s2t=T.view(B, M, 4, 4),
-            pose_vec=vec.view(B, M, 6),
             source_index=s,
             target_index=torch.tensor(targets, device=images.device),
-            plane_disparity=mpis[0].disparity,
         )
         return out
 

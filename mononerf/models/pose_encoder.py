@@ -15,9 +15,9 @@ class PoseEncoder(nn.Module):
     """Relative pose network.
 
     ``forward(source, target, target_first)`` with images (B,3,H,W) in [0,1] returns ``T_s2t``
-    (B,4,4), the transform taking source-camera points to target-camera points, plus the raw
-    6-vector ``[axis-angle, translation]`` of the pair as the network saw it. The output is scaled
-    by ``output_scale`` (0.01), so training starts near zero motion. It runs in float32 under
+    (B,4,4), the transform taking source-camera points to target-camera points, from the
+    network's 6-vector ``[axis-angle, translation]``. The vector is scaled by ``output_scale``
+    (0.01), so training starts near zero motion. It runs in float32 under
     autocast (in bf16 its gradients deviated by 38 % from float32's; ``MnasNetBackbone``).
 
     With ``time_order`` the network always sees the earlier frame first, as monodepth2's does:
@@ -52,15 +52,15 @@ class PoseEncoder(nn.Module):
     @full_precision
     def forward(
         self, source: torch.Tensor, target: torch.Tensor, target_first: torch.Tensor | bool = False
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    ) -> torch.Tensor:
         if not self.time_order:
             return self.pose(source, target)
         swap = torch.as_tensor(target_first, device=source.device).expand(source.shape[0])[:, None, None, None]
-        T, vec = self.pose(torch.where(swap, target, source), torch.where(swap, source, target))
-        return torch.where(swap[..., 0], inverse_transformation(T), T), vec
+        T = self.pose(torch.where(swap, target, source), torch.where(swap, source, target))
+        return torch.where(swap[..., 0], inverse_transformation(T), T)
 
-    def pose(self, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(T_first2second (B,4,4), raw 6-vector) of the stack ``[first, second]``."""
+    def pose(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+        """T_first2second (B,4,4) of the stack ``[first, second]``."""
         x = (torch.cat([first, second], dim=1) - 0.45) / 0.225
         vec = self.decoder(self.encoder(x)).mean(dim=(2, 3)) * self.output_scale
-        return pose_from_axis_angle(vec[:, :3], vec[:, 3:]), vec
+        return pose_from_axis_angle(vec[:, :3], vec[:, 3:])

@@ -186,9 +186,9 @@ def test_encoders_run_in_float32_and_the_mpi_decoder_in_bf16_under_autocast():
     backbone, pose = MnasNetBackbone(width=0.5).eval(), PoseEncoder(depth=18).eval()
     decoder = MPIDecoder(backbone.channels, channels=(8, 8, 8, 8, 8), num_scales=1)
     with torch.no_grad():
-        features, (T, _) = backbone(image), pose(image, other)
+        features, T = backbone(image), pose(image, other)
         with torch.autocast("cpu", dtype=torch.bfloat16):
-            features_bf16, (T_bf16, _) = backbone(image), pose(image, other)
+            features_bf16, T_bf16 = backbone(image), pose(image, other)
             mpi = decoder(features_bf16, torch.tensor([[2.0, 1.0, 0.5]]).expand(2, 3))[0]
     for ours, ref in zip(features_bf16, features):
         assert ours.dtype == torch.float32 and torch.equal(ours, ref)
@@ -212,11 +212,11 @@ def test_pose_encoder_sees_the_earlier_frame_first_with_time_order():
     ordered = PoseEncoder(depth=18, output_scale=1.0, time_order=True).eval()
     a, b = torch.rand(2, 3, 64, 64), torch.rand(2, 3, 64, 64)
     with torch.no_grad():
-        forward, backward = ordered.pose(a, b)[0], ordered.pose(b, a)[0]
+        forward, backward = ordered.pose(a, b), ordered.pose(b, a)
         assert not torch.allclose(forward, inverse_transformation(backward), atol=1e-3)  # the network is not symmetric
-        T = ordered(a, b, torch.tensor([False, True]))[0]
+        T = ordered(a, b, torch.tensor([False, True]))
         torch.testing.assert_close(T[0], forward[0])
         torch.testing.assert_close(T[1], inverse_transformation(backward)[1])  # pose of [b, a], inverted
         source_first = PoseEncoder(depth=18, output_scale=1.0, time_order=False).eval()
         source_first.load_state_dict(ordered.state_dict())
-        torch.testing.assert_close(source_first(a, b, True)[0], forward)  # the order is ignored
+        torch.testing.assert_close(source_first(a, b, True), forward)  # the order is ignored
