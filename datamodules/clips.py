@@ -69,22 +69,26 @@ def nvs_pairs(lengths: Iterable[int], gap: int = 5, stride: int = 1) -> list[Cli
 
 def listed_pairs(
     pairs: Iterable[tuple[str, str, str]], frame_ids: Mapping[str, list[str]]
-) -> tuple[list[Clip], int]:
+) -> tuple[list[Clip], int, int]:
     """Clips for (sequence name, source id, target id) triples, ``frame_ids`` mapping each
-    sequence name (in split order) to its frame ids. Returns the clips and the number of
-    triples whose sequence or frames are not present."""
+    sequence name (in split order) to its frame ids. Returns the clips, the number of triples
+    whose sequence or frames are not present, and the number whose source is the target, which
+    are left out (SynSin's list has 372 of 3 664: copying the source scores them as a perfect
+    view, an infinite PSNR)."""
     positions = {
         name: (seq, {fid: i for i, fid in enumerate(ids)})
         for seq, (name, ids) in enumerate(frame_ids.items())
     }
-    clips, unmatched = [], 0
+    clips, unmatched, identical = [], 0, 0
     for name, source, target in pairs:
         seq, index = positions.get(name, (None, {}))
-        if source in index and target in index:
-            clips.append(Clip(seq, (index[source], index[target]), 0))
-        else:
+        if source not in index or target not in index:
             unmatched += 1
-    return clips, unmatched
+        elif source == target:
+            identical += 1
+        else:
+            clips.append(Clip(seq, (index[source], index[target]), 0))
+    return clips, unmatched, identical
 
 
 def depth_frames(has_depth: Iterable[np.ndarray], stride: int = 1) -> list[Clip]:

@@ -201,20 +201,31 @@ class VideoDataModule(L.LightningDataModule):
         sequence = nyu.load_mat(self.root, self.split_files.get("test"), split, hp.fps)
         return [sequence], SplitReport(split)
 
-    def _clips(self, sequences: list[Sequence], task: str, report: SplitReport) -> list[Clip]:
-        hp = self.hparams
+    def _listed_frames(self, role: str) -> dict[str, set[str]] | None:
+        """scene → frame ids of ``role``'s ScanNet split file when it lists frames, else None."""
+        if self.kind != "scannet" or role not in self.split_files:
+            return None
+        return scannet.read_listed_frames(self.split_files[role])
+
+    def _clips(self, sequences: list[Sequence], role: str, report: SplitReport) -> list[Clip]:
+        hp, task, listed = self.hparams, self.tasks[role], self._listed_frames(role)
+        if listed is not None and task != "depth":
+            report.notes.append(f"the frames listed in {self.split_files[role]} select their scenes, used whole")
         lengths = [len(s) for s in sequences]
         if task == "train":
             return training_clips(lengths, hp.clip_length, hp.interval)
         if task == "pose":
             return pose_clips(lengths, hp.pose_clip_length, hp.pose_max_sequences, hp.pose_clips_per_sequence)
         if task == "depth":
-            self._report_frames_without_depth(sequences, report)
-            return depth_frames([s.has_depth for s in sequences], hp.depth_stride)
+            chosen = [np.ones(len(s), dtype=bool) for s in sequences]
+            if listed is not None:
+                chosen = self._listed_masks(sequences, listed, self.split_files[role], report)
+            self._report_frames_without_depth(sequences, chosen, report)
+            return depth_frames([np.asarray(s.has_depth) & mask for s, mask in zip(sequences, chosen)], hp.depth_stride)
         if hp.nvs_pair_list is None:
             return nvs_pairs(lengths, hp.nvs_gap, hp.nvs_stride)
         pairs = re10k.read_pair_list(hp.nvs_pair_list, hp.nvs_target_key)
-        clips, unmatched = listed_pairs(pairs, {s.name: s.frame_ids for s in sequences})
+        clips, unmatched, identical = listed_pairs(pairs, {s.name: s.frame_ids for s in sequences})
         if unmatched:
             warnings.warn(
                 f"{unmatched} of {len(pairs)} pairs of {hp.nvs_pair_list} name frames not in the "
@@ -223,12 +234,40 @@ class VideoDataModule(L.LightningDataModule):
                 stacklevel=2,
             )
             report.notes.append(f"{unmatched} listed pairs not found")
+        if identical:
+            log.info("%d of the %d pairs of %s have the target as source; left out", identical, len(pairs), hp.nvs_pair_list)
+            report.notes.append(f"{identical} listed pairs with the target as source left out")
         return clips
 
     @staticmethod
-    def _report_frames_without_depth(sequences: list[Sequence], report: SplitReport) -> None:
-        """Warn about (and count in ``report``) the frames the depth task cannot score: no GT depth file."""
-        missing = [f"{s.name}/{s.frame_ids[i]}" for s in sequences for i in np.flatnonzero(~np.asarray(s.has_depth))]
+    def _listed_masks(
+        sequences: list[Sequence], listed: dict[str, set[str]], path: str, report: SplitReport
+    ) -> list[np.ndarray]:
+        """Per sequence, a (frames,) bool mask of the frames ``listed`` names; a warning (and a note
+        in ``report``) for listed frames that are not frames of their scene."""
+        masks = [np.isin(s.frame_ids, sorted(listed.get(s.name, ()))) for s in sequences]
+        found = {(s.name, s.frame_ids[i]) for s, mask in zip(sequences, masks) for i in np.flatnonzero(mask)}
+        absent = sorted(f"{scene}/{frame}" for scene, frames in listed.items() for frame in frames if (scene, frame) not in found)
+        if absent:
+            total = sum(map(len, listed.values()))
+            shown = ", ".join(absent[:5]) + (" ..." if len(absent) > 5 else "")
+            warnings.warn(
+                f"{len(absent)} of the {total} frames listed in {path} are not frames of their scene "
+                f"(no colour frame, or no valid pose); skipping them ({shown})",
+                DataWarning,
+                stacklevel=3,
+            )
+            report.notes.append(f"{len(absent)} listed frames not found")
+        return masks
+
+    @staticmethod
+    def _report_frames_without_depth(sequences: list[Sequence], chosen: list[np.ndarray], report: SplitReport) -> None:
+        """Warn about (and count in ``report``) the ``chosen`` frames the depth task cannot score: no GT depth file."""
+        missing = [
+            f"{s.name}/{s.frame_ids[i]}"
+            for s, mask in zip(sequences, chosen)
+            for i in np.flatnonzero(mask & ~np.asarray(s.has_depth))
+        ]
         if missing:
             shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
             warnings.warn(
@@ -250,7 +289,7 @@ class VideoDataModule(L.LightningDataModule):
             kept = set(subset([s.name for s in sequences], hp.ratio, hp.seed))
             report.notes.append(f"ratio {hp.ratio}: {len(kept)} of {len(sequences)} sequences kept")
             sequences = [s for s in sequences if s.name in kept]
-        clips = self._clips(sequences, self.tasks[role], report)
+        clips = self._clips(sequences, role, report)
         used = len({clip.sequence for clip in clips})
         if used < len(sequences):
             report.skipped_sequences[f"yielding no {self.tasks[role]} sample"] += len(sequences) - used

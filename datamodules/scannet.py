@@ -7,7 +7,10 @@ Layout of a scene folder ``<root>/<scene>/``::
     pose/<i>.txt                       4×4 camera-to-world, OpenCV axes
     intrinsic/intrinsic_color.txt      4×4 (or 3×3) pixel K of the colour frames
 
-Any folder of the root with ``color/`` and ``pose/`` is a scene; other folders are ignored.
+Any folder of the root with ``color/`` and ``pose/`` is a scene; other folders are ignored. A
+split file lists one scene per line, or one frame per line as ``<scene>/color/<i>.jpg`` (P2Net's
+ScanNet depth test list): then its scenes are the split, and the depth task scores only the
+listed frames.
 Frames are sorted by their index; files not named ``<int>.<ext>`` are ignored. Frames without a
 pose file, with a malformed one, or whose pose holds inf/NaN (tracking failures) or is not rigid
 are dropped with one ``DataWarning`` per scene and reason; a scene whose intrinsics are malformed
@@ -18,6 +21,7 @@ is assumed registered to the colour frame with the same field of view (true of S
 exports), so it is cropped and resized like the colour frame. Timestamps are ``i / fps``.
 """
 
+import re
 import warnings
 from pathlib import Path
 
@@ -41,9 +45,43 @@ def find_scenes(root: str | Path) -> list[str]:
     )
 
 
+FRAME_LINE = re.compile(r"(?P<scene>[^/]+)/color/(?P<index>\d+)\.(?:jpg|jpeg|png)", re.IGNORECASE)
+
+
+def _split_entries(path: str | Path) -> list[tuple[str, str | None]]:
+    """(scene, frame id or None) per non-blank line of a split file: a scene name, or one frame
+    ``<scene>/color/<i>.jpg`` (the layout of P2Net's 533-frame ``scannet_test_depth.txt``); one
+    file holds one kind of line."""
+    entries = []
+    for lineno, line in enumerate(Path(path).read_text().splitlines(), start=1):
+        line = line.strip()
+        if not line:
+            continue
+        if "/" not in line:
+            entries.append((line, None))
+        elif match := FRAME_LINE.fullmatch(line):
+            entries.append((match["scene"], str(int(match["index"]))))
+        else:
+            raise format_error(path, lineno, f"expected a scene name or <scene>/color/<index>.jpg, got {line!r}")
+        if (entries[-1][1] is None) != (entries[0][1] is None):
+            raise format_error(path, lineno, "scene names and frame lines mixed in one split file")
+    return entries
+
+
 def read_split_file(path: str | Path) -> list[str]:
-    """Scene names listed one per line (blank lines ignored)."""
-    return [line.strip() for line in Path(path).read_text().splitlines() if line.strip()]
+    """The scene names of a split file, in order of first mention (see ``_split_entries``)."""
+    return list(dict.fromkeys(scene for scene, _ in _split_entries(path)))
+
+
+def read_listed_frames(path: str | Path) -> dict[str, set[str]] | None:
+    """scene → ids of the frames a frame-level split file lists; ``None`` for a list of scenes."""
+    entries = _split_entries(path)
+    if not entries or entries[0][1] is None:
+        return None
+    frames: dict[str, set[str]] = {}
+    for scene, frame in entries:
+        frames.setdefault(scene, set()).add(frame)
+    return frames
 
 
 def read_matrix(path: str | Path, shapes: tuple[tuple[int, int], ...] = ((4, 4),)) -> np.ndarray:

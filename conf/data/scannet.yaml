@@ -2,7 +2,8 @@
 _target_: datamodules.datamodule.VideoDataModule
 kind: scannet
 root: ${paths.data_dir}/scannet
-split_files:             # one scene name per line; a split without a file is a seeded split of the other scenes
+split_files:             # one scene per line, or one frame per line as <scene>/color/<i>.jpg (P2Net's test list);
+                         # a split without a file is a seeded split of the other scenes
   train: null
   val: null
   test: null

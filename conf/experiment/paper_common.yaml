@@ -1,6 +1,8 @@
 # @package _global_
 # Settings shared by the paper's experiments: 256x256, 64 planes, batch 4, Adam 1e-4 halved at
 # epochs 4, 6, 8, 10 epochs, one GPU in bf16. paper_re10k / paper_scannet add the dataset.
+# The encoders start from scratch, as everywhere here; ImageNet weights (downloaded by torchvision):
+# model.depth_encoder.pretrained=true model.pose_encoder.pretrained=true.
 defaults:
   - override /trainer: gpu
 

@@ -30,10 +30,10 @@ def test_nvs_pairs_gap_and_stride():
 
 def test_listed_pairs_match_frame_ids():
     frame_ids = {"a": ["100", "200", "300"], "b": ["5", "6"]}
-    clips, unmatched = listed_pairs(
-        [("b", "6", "5"), ("a", "100", "300"), ("a", "100", "999"), ("c", "1", "2")], frame_ids
+    clips, unmatched, identical = listed_pairs(
+        [("b", "6", "5"), ("a", "100", "300"), ("a", "100", "999"), ("c", "1", "2"), ("a", "200", "200")], frame_ids
     )
-    assert clips == [Clip(1, (1, 0), 0), Clip(0, (0, 2), 0)] and unmatched == 2
+    assert clips == [Clip(1, (1, 0), 0), Clip(0, (0, 2), 0)] and unmatched == 2 and identical == 1
 
 
 def test_depth_frames_only_with_gt_and_stride():

@@ -10,7 +10,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from datamodules.datamodule import VideoDataModule
-from datamodules.errors import DataConfigError, DataWarning, FrameReadError
+from datamodules.errors import DataConfigError, DatasetFormatError, DataWarning, FrameReadError
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
@@ -161,6 +161,43 @@ def test_nvs_pair_list_skips_unknown_pairs_with_one_warning(shared_data, tmp_pat
         dm.setup("test")
     assert len(caught) == 1
     assert dm.datasets["test"][0]["frame_ids"] == ["300000", "800000"]
+
+
+def test_a_synsin_pair_list_leaves_out_the_pairs_whose_source_is_the_target(shared_data, tmp_path):
+    pairs = tmp_path / "realestate.txt"  # SynSin's columns after the two timestamps are not read
+    pairs.write_text("hololens000 300000 300000 1 2 3\nhololens000 300000 900000 1 2 3\n")
+    dm = make(shared_data / "hololens_re10k", task="nvs", nvs_pair_list=str(pairs))
+    dm.setup("test")
+    assert [dm.datasets["test"][i]["frame_ids"] for i in range(len(dm.datasets["test"]))] == [["300000", "900000"]]
+    assert "1 listed pairs with the target as source left out" in dm.summary()
+
+
+def test_a_frame_level_scannet_split_scores_the_listed_frames(shared_data, tmp_path):
+    """P2Net's test list names frames (``scene/color/<i>.jpg``): those are scored, and their scene
+    stays out of the seeded training split."""
+    scene = "7scenes_redkitchen_scannet"
+    (tmp_path / "test.txt").write_text(f"{scene}/color/20.jpg\n{scene}/color/4.jpg\n{scene}/color/3.jpg\n")
+    dm = make(shared_data, kind="scannet", split_files={"test": str(tmp_path / "test.txt")}, task="depth", image_size=(48, 64))
+    with pytest.warns(DataWarning, match=r"1 of the 3 frames listed in .*test.txt are not frames of their scene .*"
+                                         r"\(7scenes_redkitchen_scannet/3\)"):  # the export keeps every second frame
+        dm.setup("test")
+    assert [dm.datasets["test"][i]["frame_ids"] for i in range(2)] == [["4"], ["20"]] and len(dm.datasets["test"]) == 2
+    with pytest.raises(DataConfigError, match="no train samples"):  # the only scene is the test list's
+        dm.setup("fit")
+
+
+@pytest.mark.parametrize(
+    "text, problem",
+    [("scene0011_00/depth/1860.png\n", ":1: expected a scene name or <scene>/color/<index>.jpg, got 'scene0011_00/depth/1860.png'"),
+     ("scene0011_00\nscene0011_00/color/1860.jpg\n", ":2: scene names and frame lines mixed in one split file")],
+)
+def test_a_malformed_scannet_split_line_is_named(shared_data, tmp_path, text, problem):
+    split = tmp_path / "test.txt"
+    split.write_text(text)
+    dm = make(shared_data, kind="scannet", split_files={"test": str(split)}, task="depth", image_size=(48, 64))
+    with pytest.raises(DatasetFormatError) as error:
+        dm.setup("test")
+    assert str(error.value) == f"{split}{problem}"
 
 
 def test_hololens_depth_task_with_crop(shared_data):
