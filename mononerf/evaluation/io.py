@@ -27,19 +27,6 @@ class PredictionError(ValueError):
     """A saved prediction that cannot be scored: the message names the file and the problem."""
 
 
-def to_device(batch: dict, device: torch.device) -> dict:
-    """Move the tensors of a batch dict (and of lists inside it) to ``device``."""
-
-    def move(value):
-        if torch.is_tensor(value):
-            return value.to(device)
-        if isinstance(value, list) and value and torch.is_tensor(value[0]):
-            return [v.to(device) for v in value]
-        return value
-
-    return {key: move(value) for key, value in batch.items()}
-
-
 # -- depth ---------------------------------------------------------------------------------------
 def depth_path(root: Path, sequence: str, frame: str) -> Path:
     return Path(root) / sequence / f"{frame}.npy"

@@ -1,11 +1,15 @@
 """Run one evaluation task from a composed config (``eval.py``, or after training)."""
 
 import logging
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Optional
 
 import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
 from hydra.utils import instantiate
+from lightning.fabric.utilities.apply_func import move_data_to_device
 from omegaconf import DictConfig, OmegaConf
 
 from mononerf.config import IMAGE_SIZE_RULE, ConfigError, valid_image_size, validate_loader_options
@@ -20,7 +24,7 @@ from mononerf.evaluation.pose import PoseEvaluation
 log = logging.getLogger(__name__)
 
 PROTOCOLS = {"depth": DepthEvaluation, "pose": PoseEvaluation, "nvs": NVSEvaluation}
-TASK_CONFIGS = Path(__file__).resolve().parents[2] / "conf" / "task"
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 RECORDED_DATA_KEYS = ("kind", "root", "test_split", "split_files", "image_size", "resize")  # results.json "dataset"
 
 
@@ -80,13 +84,20 @@ def check_task(task: DictConfig) -> None:
     PROTOCOLS[name].check_options(**options)
 
 
+def compose_eval(task: str) -> DictConfig:
+    """``conf/eval.yaml`` with ``task=<task>``, composed by the running Hydra application (training)
+    or, outside one, from the project's ``conf/``."""
+    running = GlobalHydra.instance().is_initialized()
+    with nullcontext() if running else initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose("eval", overrides=[f"task={task}"])
+
+
 def load_task(name: str) -> DictConfig:
     """The defaults of task ``name`` (``conf/task/<name>.yaml``), checked; ``ConfigError`` for an
     unknown task."""
-    path = TASK_CONFIGS / f"{name}.yaml"
-    if name not in PROTOCOLS or not path.is_file():
+    if name not in PROTOCOLS:
         raise ConfigError(f"eval_tasks: no task {name!r}; the tasks are {', '.join(PROTOCOLS)}")
-    task = OmegaConf.load(path)
+    task = compose_eval(name).task
     check_task(task)
     return task
 
@@ -132,7 +143,7 @@ def evaluate(cfg: DictConfig, datamodule=None) -> dict:
         for i, batch in enumerate(datamodule.test_dataloader()):
             if cfg.get("limit_batches") is not None and i >= cfg.limit_batches:
                 break
-            evaluation.update(io.to_device(batch, device))
+            evaluation.update(move_data_to_device(batch, device))
     metrics, baseline = evaluation.finish()
     meta = {
         "task": cfg.task.name,
@@ -181,20 +192,11 @@ def evaluate_after_training(cfg: DictConfig, ckpt_path: str) -> dict:
     ``<output_dir>/eval/summary.md``. Returns ``test/<task>/<metric>``."""
     flat, results = {}, {}
     for name in cfg.eval_tasks:
-        eval_cfg = OmegaConf.create(
-            {
-                "task": load_task(name),
-                "data": OmegaConf.to_container(cfg.data, resolve=True),
-                "paths": {"output_dir": str(Path(cfg.paths.output_dir) / "eval" / name)},
-                "ckpt_path": ckpt_path,
-                "image_size": None,
-                "predictions": None,
-                "export": False,
-                "export_dir": None,
-                "device": "auto",
-                "limit_batches": None,
-            }
-        )
+        eval_cfg = compose_eval(name)
+        check_task(eval_cfg.task)
+        eval_cfg.data = OmegaConf.to_container(cfg.data, resolve=True)
+        eval_cfg.paths.output_dir = str(Path(cfg.paths.output_dir) / "eval" / name)
+        eval_cfg.ckpt_path = ckpt_path
         results[name] = evaluate(eval_cfg)
         flat.update({f"test/{name}/{k}": v for k, v in results[name]["metrics"].items() if isinstance(v, (int, float))})
     table = summary_table(results)
