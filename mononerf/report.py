@@ -28,6 +28,7 @@ METRICS = [
     ("depth", "abs_rel", "AbsRel ↓"),
     ("depth", "a1", "δ<1.25 ↑"),
     ("pose", "ate_rmse", "ATE ↓"),
+    ("pose", "rpe_trans_dir_deg", "step direction ↓"),
 ]
 BASELINES = (
     "`baseline`: copy of the source frame (NVS), constant depth (depth), zero motion (pose); "

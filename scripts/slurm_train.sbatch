@@ -3,8 +3,10 @@
 # (SLURM does not create the folder of --output).
 # One task per GPU; Lightning reads the rank and world size from SLURM. The run folder is
 # outputs/train/slurm-<job id>: a requeued job (pre-emption, time limit) keeps its id, finds its
-# folder and resumes from last.ckpt (ckpt_path=last). Lightning saves a checkpoint and requeues the
-# job on SIGUSR1, which --signal sends 120 s before the time limit. Edit the resources to your cluster.
+# folder and resumes from last.ckpt (ckpt_path=last). On SIGUSR1, which --signal sends 120 s before
+# the time limit, Lightning requeues the job; the SIGTERM that then ends it makes the run save
+# last.ckpt at its last step (PreemptionCheckpoint). Lightning's own hpc_ckpt_<n>.ckpt, written on
+# SIGUSR1 into the run folder, is not read. Edit the resources to your cluster.
 #SBATCH --job-name=mononerf
 #SBATCH --nodes=2
 #SBATCH --ntasks-per-node=4

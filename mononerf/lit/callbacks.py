@@ -5,6 +5,7 @@ from pathlib import Path
 import lightning.pytorch as pl
 import numpy as np
 import torch
+from kornia.enhance import normalize_min_max
 from lightning.fabric.utilities.seed import _collect_rng_states, _set_rng_states
 from lightning.pytorch.utilities import rank_zero_info
 from lightning.pytorch.utilities.exceptions import SIGTERMException
@@ -13,9 +14,7 @@ from torchvision.utils import save_image
 
 def disparity_to_image(disp: torch.Tensor) -> torch.Tensor:
     """Min-max normalise (B,1,H,W) disparity per image and repeat to 3 channels for a grid."""
-    flat = disp.flatten(1)
-    lo, hi = flat.min(1).values[:, None, None, None], flat.max(1).values[:, None, None, None]
-    return ((disp - lo) / (hi - lo).clamp_min(1e-8)).expand(-1, 3, -1, -1)
+    return normalize_min_max(disp.float()).expand(-1, 3, -1, -1)
 
 
 class ImageGridLogger(pl.Callback):

@@ -17,6 +17,7 @@ import matplotlib
 import numpy as np
 import torch
 from matplotlib.figure import Figure
+from torchvision.utils import make_grid
 
 DEPTH_PNG_UNITS = 1000.0  # PNG value per model unit
 
@@ -102,12 +103,7 @@ def evenly_spaced(total: int, count: int) -> torch.Tensor:
 def write_contact_sheet(path: Path, images: torch.Tensor, count: int = 8, columns: int = 4) -> None:
     """Up to ``count`` evenly spaced frames of (M, 3, H, W) in a grid with 2-pixel white gaps."""
     picks = images[evenly_spaced(len(images), count)]
-    rows = -(-len(picks) // columns)
-    height, width = picks.shape[-2:]
-    sheet = torch.ones(3, rows * (height + 2) - 2, min(columns, len(picks)) * (width + 2) - 2)
-    for k, image in enumerate(picks):
-        top, left = (k // columns) * (height + 2), (k % columns) * (width + 2)
-        sheet[:, top : top + height, left : left + width] = image
+    sheet = picks[0] if len(picks) == 1 else make_grid(picks, nrow=columns, padding=2, pad_value=1.0)[:, 2:-2, 2:-2]
     iio.imwrite(path, to_uint8(sheet))
 
 

@@ -199,3 +199,22 @@ def test_depth_sheet_shows_evenly_spaced_frames_above_their_depth(tmp_path):
     assert frames == torch.linspace(0, count - 1, 16).round().long().tolist()  # the first and the last included
     near, far = tiles[0][h:], tiles[-1][h:]  # turbo: near (high disparity) red, far blue
     assert near[..., 0].mean() > near[..., 2].mean() and far[..., 2].mean() > far[..., 0].mean()
+
+
+@pytest.mark.parametrize("count", [1, 5])
+def test_contact_sheet_leaves_white_gaps_and_empty_cells(tmp_path, count):
+    from mononerf.predict.outputs import write_contact_sheet
+
+    h, w = 6, 7
+    levels = torch.arange(count) * 40 + 20
+    images = (levels / 255).view(count, 1, 1, 1).expand(count, 3, h, w)
+    write_contact_sheet(tmp_path / "sheet.png", images, count=8, columns=4)
+    sheet = iio.imread(tmp_path / "sheet.png")[..., 0].astype(int)
+    rows, columns = -(-count // 4), min(count, 4)
+    assert sheet.shape == (rows * (h + 2) - 2, columns * (w + 2) - 2)
+    for k in range(rows * columns):
+        top, left = (k // 4) * (h + 2), (k % 4) * (w + 2)
+        expected = int(levels[k]) if k < count else 255  # an empty cell is white
+        assert (sheet[top : top + h, left : left + w] == expected).all()
+    if count > 1:
+        assert (sheet[h : h + 2] == 255).all() and (sheet[:, w : w + 2] == 255).all()
