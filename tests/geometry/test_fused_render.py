@@ -102,6 +102,27 @@ def test_fused_gradients_behind_opaque_content_match_the_pytorch_path(pose_grad)
     assert (g_sigma[g_sigma_ref == 0] == 0).all()  # exactly (a clamped e^-80 taken as live leaves ~1e-29)
 
 
+@pytest.mark.parametrize("pose_grad", [True, False])
+def test_fused_render_of_see_through_planes_matches_the_pytorch_path(pose_grad):
+    """Faint planes, the last one too: the opacity stays well below 1, so the depth's division by
+    it, and that division's gradient, count."""
+    rgb, sigma, disparity, K = _scene(torch.float64, H=24, W=70)
+    with torch.no_grad():
+        sigma.mul_(0.02)[:, -1] = 1e-4
+    twist = torch.zeros(6, dtype=torch.float64, requires_grad=pose_grad)
+    inputs = (rgb, sigma, twist) if pose_grad else (rgb, sigma)
+    outputs, grads = [], []
+    for use_fused in (True, False):
+        out = render_target(MPI(rgb=rgb, sigma=sigma, disparity=disparity), K, K, _poses(twist), fused=use_fused)
+        outputs.append(out)
+        grads.append(torch.autograd.grad(out["rgb"].sum() + out["depth"].sum(), inputs))
+    assert outputs[1]["opacity"].mean() < 0.8
+    for key in ("rgb", "depth", "opacity"):
+        assert torch.allclose(outputs[0][key], outputs[1][key], atol=1e-10, rtol=0), key
+    for name, ours, ref in zip(("rgb", "sigma", "pose"), *grads):
+        assert torch.allclose(ours, ref, atol=1e-10 * ref.abs().max(), rtol=0), name
+
+
 def test_non_finite_source_intrinsics_render_without_crashing():
     """NaN or inf grid coordinates (here from the source's K) clamp to the border like any other:
     the kernel reads inside the planes, whatever it renders there."""

@@ -1,12 +1,12 @@
 """Volume rendering of planes against independently computed
-reference values, and warping against a slow reference."""
+reference values, and warping and compositing against a slow reference."""
 
 import pytest
 import torch
 import torch.nn.functional as F
 
 from mononerf.geometry.intrinsics import invert_intrinsics
-from mononerf.rendering.mpi import MPI, composite, render_source, render_target
+from mononerf.rendering.mpi import LAST_DELTA, MPI, blend_source, render_source, render_target
 
 K = torch.tensor([[192.0, 0, 192], [0, 192, 128], [0, 0, 1]], dtype=torch.float64)
 
@@ -72,9 +72,25 @@ def _reference_render_target(mpi: MPI, K_src, K_tgt, T_s2t, min_valid_planes: in
         edges = torch.stack([uv[0] + 1, uv[0] - W, uv[1] + 1, uv[1] - H])
         border |= (edges.abs() < 1e-9).any(0) & (lam > 0)
     ray_norm = rays_t.norm(dim=0).view(1, 1, 1, H, W)
-    out = composite(torch.stack(rgb_out, 1), torch.stack(sig_out, 1), torch.stack(z_out, 1), ray_norm)
+    out = _reference_composite(rgb_out, sig_out, z_out, ray_norm)
     out["mask"] = torch.where(border, -1.0, (valid >= min_valid_planes).double()).view(1, 1, H, W)
     return out
+
+
+def _reference_composite(rgb: list, sigma: list, z: list, ray_norm: torch.Tensor) -> dict:
+    """Front-to-back alpha compositing of per-plane samples (near → far), one plane at a time:
+    α_i = 1 − exp(−σ_i δ_i) with δ_i the ray length to the next sample (``LAST_DELTA`` after the
+    last), w_i = T_i α_i, T_{i+1} = T_i (1 − α_i); depth = Σ w_i z_i / Σ w_i (0 on rays that meet
+    no plane, Σ w_i = 0)."""
+    T = torch.ones_like(sigma[0])
+    image, weighted_z, opacity = torch.zeros_like(rgb[0]), torch.zeros_like(z[0]), torch.zeros_like(z[0])
+    for i in range(len(rgb)):
+        delta = (z[i + 1] - z[i]).abs() * ray_norm[:, 0] if i + 1 < len(rgb) else LAST_DELTA
+        alpha = 1.0 - torch.exp(-sigma[i] * delta)
+        w = T * alpha
+        image, weighted_z, opacity = image + w * rgb[i], weighted_z + w * z[i], opacity + w
+        T = T * (1.0 - alpha)
+    return {"rgb": image, "depth": weighted_z / opacity.clamp_min(1e-6), "opacity": opacity}
 
 
 def _rotation_generator(a: torch.Tensor) -> torch.Tensor:
@@ -99,12 +115,19 @@ def _rotation(axis_angle: list[float]) -> torch.Tensor:
     ],
 )
 @pytest.mark.parametrize("min_valid_planes", [1, 3])
-def test_render_target_matches_reference(axis_angle, translation, overlap, min_valid_planes):
+@pytest.mark.parametrize("see_through", [False, True])
+def test_render_target_matches_reference(axis_angle, translation, overlap, min_valid_planes, see_through):
+    """``see_through``: faint planes, the last one too, so that the opacity is well below 1 and the
+    depth's division by it counts."""
     torch.manual_seed(0)
     H, W, D = 24, 32, 6
+    sigma = torch.rand(1, D, 1, H, W, dtype=torch.float64) * 3
+    if see_through:
+        sigma = sigma * 0.02
+        sigma[:, -1] = 1e-4
     mpi = MPI(
         rgb=torch.rand(1, D, 3, H, W, dtype=torch.float64),
-        sigma=torch.rand(1, D, 1, H, W, dtype=torch.float64) * 3,
+        sigma=sigma,
         disparity=torch.linspace(2.0, 0.1, D, dtype=torch.float64)[None],
     )
     Kp = torch.tensor([[30.0, 0, 16], [0, 30, 12], [0, 0, 1]], dtype=torch.float64)[None]
@@ -115,6 +138,8 @@ def test_render_target_matches_reference(axis_angle, translation, overlap, min_v
     ref = _reference_render_target(mpi, Kp, Kp, T[None], min_valid_planes)
     for key in ("rgb", "depth", "opacity"):
         assert torch.allclose(ours[key], ref[key], atol=1e-8), key
+    if see_through and overlap:
+        assert ref["opacity"].mean() < 0.8
     decided = ref["mask"] >= 0
     assert decided.float().mean() > 0.9
     assert torch.equal(ours["mask"][decided], ref["mask"][decided])
@@ -202,3 +227,20 @@ def test_opaque_planes_render_their_colour_in_float32():
         assert torch.allclose(out["rgb"], torch.full_like(out["rgb"], 0.2), atol=1e-6)
         assert torch.allclose(out["opacity"], torch.ones_like(out["opacity"]))
     assert torch.allclose(render_source(mpi, Kp)["depth"], torch.full((1, 1, H, W), 0.5))
+
+
+def test_source_blending_shows_the_image_where_the_source_sees_the_plane():
+    """``A_i·I + (1 − A_i)·c_i`` with ``A_i = exp(−Σ_{j<i} σ_j δ_j)``, δ the depth gaps (1 and 2)."""
+    H, W = 4, 5
+    sigma = torch.tensor([0.7, 0.3, 2.0], dtype=torch.float64)
+    mpi = MPI(
+        rgb=torch.tensor([0.1, 0.5, 0.9], dtype=torch.float64).view(1, 3, 1, 1, 1).expand(1, 3, 3, H, W),
+        sigma=sigma.view(1, 3, 1, 1, 1).expand(1, 3, 1, H, W),
+        disparity=torch.tensor([[1.0, 0.5, 0.25]], dtype=torch.float64),  # depths 1, 2, 4
+    )
+    image = torch.rand(1, 3, H, W, dtype=torch.float64)
+    blended = blend_source(mpi, image).rgb
+    A = torch.tensor([1.0, torch.exp(torch.tensor(-0.7 * 1)), torch.exp(torch.tensor(-0.7 * 1 - 0.3 * 2))], dtype=torch.float64)
+    for i in range(3):
+        torch.testing.assert_close(blended[:, i], A[i] * image + (1 - A[i]) * mpi.rgb[:, i])
+    torch.testing.assert_close(blended[:, 0], image)  # nothing in front of the nearest plane
