@@ -1,6 +1,7 @@
 """Depth protocol: baseline, export / predictions round trip, perfect scores from exported GT."""
 
 import pytest
+import torch
 from eval_fakes import StubModel, make_batch
 
 from mononerf.evaluation import io
@@ -67,3 +68,14 @@ def test_nyu_crop_auto_and_argument_checks(tmp_path):
         run(DepthEvaluation(predictions=str(tmp_path)))
     with pytest.raises(ValueError, match=r"seq.*: the NYU Eigen crop is defined on the 480x640 frame, the GT depth is 24x30"):
         run(DepthEvaluation(StubModel(), crop="auto", dataset_kind="nyu"))
+
+
+def test_without_median_scaling_the_prediction_is_scored_as_it_is():
+    batch = make_batch(["seqA"], 1)
+    batch["depth"] = torch.full_like(batch["depth"], 4.0)
+    for scaling, abs_rel in ((False, 0.5), (True, 0.0)):  # the stub predicts 2 everywhere
+        evaluation = DepthEvaluation(StubModel(depth=2.0), median_scaling=scaling)
+        evaluation.update(batch)
+        metrics, _ = evaluation.finish()
+        assert metrics["abs_rel"].item() == pytest.approx(abs_rel)
+        assert metrics["ratio_median"].item() == (2.0 if scaling else 1.0)

@@ -215,3 +215,33 @@ def test_devices_are_checked_against_the_machine():
     count = torch.cuda.device_count() if torch.cuda.is_available() else 0
     with pytest.raises(ConfigError, match=f"device=cuda:{count}: " + ("no CUDA device" if count == 0 else "there are")):
         resolve_device(f"cuda:{count}")
+
+
+@pytest.mark.parametrize("inside_hydra", [False, True])
+def test_evaluation_after_training_runs_the_eval_config_on_the_training_data(tmp_path, monkeypatch, inside_hydra):
+    """Each task of ``eval_tasks`` gets ``conf/eval.yaml`` with that task, the training run's data
+    (its test split) and checkpoint, and a folder of its own; within the training application
+    (Hydra initialised) or outside it."""
+    from mononerf.evaluation import runner
+
+    seen = []
+
+    def evaluate(cfg):
+        seen.append(cfg)
+        Path(cfg.paths.output_dir).mkdir(parents=True)  # as evaluate's results do
+        return {"metrics": {"abs_rel": 0.5}, "baseline": {}}
+
+    monkeypatch.setattr(runner, "evaluate", evaluate)
+    overrides = [f"paths.root_dir={tmp_path}", f"paths.output_dir={tmp_path / 'run'}", "data.root=/data/rooms",
+                 "data.image_size=[32,48]", "eval_tasks=[depth,nvs]"]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        train_cfg = compose("train", overrides=overrides)
+        flat = runner.evaluate_after_training(train_cfg, "/ckpt/last.ckpt") if inside_hydra else None
+    if not inside_hydra:
+        flat = runner.evaluate_after_training(train_cfg, "/ckpt/last.ckpt")
+    assert [cfg.task.name for cfg in seen] == ["depth", "nvs"] and flat == {"test/depth/abs_rel": 0.5, "test/nvs/abs_rel": 0.5}
+    for cfg, task in zip(seen, ("depth", "nvs")):
+        assert cfg.data == train_cfg.data and cfg.data.test_split == "test" and cfg.ckpt_path == "/ckpt/last.ckpt"
+        assert cfg.paths.output_dir == str(tmp_path / "run" / "eval" / task)
+        assert (cfg.image_size, cfg.predictions, cfg.export, cfg.device) == (None, None, False, "auto")
+    assert (tmp_path / "run" / "eval" / "summary.md").is_file()

@@ -114,3 +114,11 @@ def test_metric_without_median_scaling_reports_unit_ratio():
     pred, gt = _batch(4, 2)
     out = DepthMetrics(median_scaling=False).forward(pred, gt)
     assert out["ratio_median"].item() == 1.0 and out["ratio_rel_std"].item() == 0.0
+
+
+def test_median_of_an_even_count_is_the_mean_of_the_middle_two():
+    from mononerf.metrics.depth import median
+
+    assert median(torch.tensor([4.0, 1.0, 3.0, 2.0])).item() == 2.5
+    gt = torch.tensor([[1.0, 2.0], [3.0, 4.0]], dtype=torch.float64)
+    assert depth_errors(torch.ones_like(gt), gt)["ratio"].item() == 2.5
