@@ -17,6 +17,7 @@ from typing import Optional
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
 
+from mononerf.evaluation.io import cell
 from mononerf.run_config import RECORD_DIR
 from mononerf.sweep import DONE, FAILED, results_path
 
@@ -116,14 +117,6 @@ def _same(a, b) -> bool:
     return a == b or (isinstance(a, float) and isinstance(b, float) and math.isclose(a, b, rel_tol=1e-6))
 
 
-def _cell(value) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return f"{value:.4f}" if math.isfinite(value) else str(value)
-    return str(value)
-
-
 def baseline_names(jobs: list, columns: list) -> list:
     """Baselines in the jobs' results: ``""`` (each task's trivial baseline, stored under the metric's
     own name) and every ``<name>_`` prefix of a stored ``<name>_<metric>`` (e.g. ``constant_velocity_``)."""
@@ -202,7 +195,7 @@ def markdown(sweep_dir: Path, jobs: list, keys: list, columns: list, rows: list)
     for row in rows:
         metrics = [row[f"{t}/{m}"] for t, m, _ in columns]
         cells = [_label(row), *[row[k] for k in keys], row["seed"], *metrics, row["status"]]
-        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+        lines.append("| " + " | ".join(cell(c, missing="") for c in cells) + " |")
     lines += ["", f"Baselines, on the same test samples: {BASELINES}. Blank swept values: all jobs.", ""]
     lines += ["## Failed or incomplete jobs", ""]
     unfinished = [j for j in jobs if j.status != "done" or j.problems]

@@ -163,10 +163,10 @@ def plain(value: Any) -> Any:
     return value
 
 
-def cell(value: Optional[float]) -> str:
-    """A table cell: 4 decimals for floats, "n/a" for a missing value."""
+def cell(value: Any, missing: str = "n/a") -> str:
+    """A markdown table cell: 4 decimals for finite floats, ``missing`` for None, others as ``str``."""
     if value is None:
-        return "n/a"
+        return missing
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)
     return f"{value:.4f}" if isinstance(value, float) else str(value)
