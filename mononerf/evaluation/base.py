@@ -30,8 +30,10 @@ def check_depth_range(min_depth: Any, max_depth: Any) -> None:
 class Evaluation:
     """One protocol over a test loader: predictions from a model *or* from a folder of saved ones.
 
-    ``update(batch)`` consumes one batch; ``finish()`` returns ``(metrics, baseline)`` dicts and
-    ``meta()`` anything else worth recording with the results.
+    ``update(batch)`` consumes one collated test batch of the protocol's sampler (docs/datasets.md):
+    ``images`` (B,N,3,H,W), ``K`` (B,N,3,3), ``c2w`` (B,N,4,4), ``timestamps`` (B,N), ``sequence``,
+    ``frame_ids``, and for depth ``depth`` (B,N,1,h,w); ``finish()`` returns ``(metrics, baseline)``
+    dicts and ``meta()`` anything else worth recording with the results.
     With ``export`` set, predictions are written there in the layout of
     :mod:`mononerf.evaluation.io`, which is also what ``predictions`` reads.
     """

@@ -57,7 +57,11 @@ def scale_only_gradient(depth: torch.Tensor) -> torch.Tensor:
 class MonoNeRFObjective:
     """Computes every term from a batch and the model outputs.
 
-    ``calibration=False`` removes ``consist`` and ``reproj`` (the ablation) and nothing else.
+    ``objective(batch, out)`` reads ``batch["images"]`` (B,N,3,H,W) and ``batch["K"]`` (B,N,3,3),
+    and from ``MonoNeRF.forward``'s ``out`` the per-scale ``source`` / ``target`` render dicts,
+    ``mono_disp``, ``mono_depth``, ``T_s2t``, ``source_index`` and ``target_index``. Each term is
+    averaged over the scales with weights ``scale_decay**s`` (the smoothness terms also divided by
+    2**s). ``calibration=False`` removes ``consist`` and ``reproj`` (the ablation) and nothing else.
     Returns a dict of scalar tensors: the weighted ``total`` and each unweighted term.
     """
 

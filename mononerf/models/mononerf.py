@@ -96,7 +96,9 @@ class MonoNeRF(nn.Module):
         return self.encode(image)[1][0]
 
     def render(self, mpi: MPI, K_src: torch.Tensor, K_tgt: torch.Tensor, T_s2t: torch.Tensor) -> dict:
-        """Render ``mpi`` into a target camera: ``rgb`` (B,3,H,W), ``depth``, ``opacity``, ``mask``."""
+        """Render ``mpi`` into target cameras, pixel K (B,3,3) and ``T_s2t`` (B,4,4): ``rgb``
+        (B,3,H,W), ``depth``, ``opacity``, ``mask`` (B,1,H,W); the PyTorch path (GPU, or
+        ``MONONERF_FUSED_RENDER=0``) also returns the plane ``weights`` (B,D,1,H,W)."""
         return render_target(mpi, K_src, K_tgt, T_s2t, self.min_valid_planes)
 
     def render_source(self, mpi: MPI, K: torch.Tensor) -> dict:

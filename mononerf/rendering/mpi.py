@@ -243,7 +243,11 @@ def blend_source(mpi: MPI, image: torch.Tensor) -> MPI:
 
 @full_precision
 def render_source(mpi: MPI, K: torch.Tensor) -> dict:
-    """Render the MPI from its own (source) camera: no warping, planes at z = 1/d."""
+    """Render the MPI from its own (source) camera, pixel K (B,3,3): no warping, planes at z = 1/d.
+
+    Returns ``rgb`` (B,3,H,W), ``depth`` D̂_s, ``opacity`` and ``mask`` (ones) (B,1,H,W), and the
+    compositing ``weights`` (B,D,1,H,W), near → far.
+    """
     height, width = mpi.size
     rays = invert_intrinsics(K) @ pixel_grid(height, width, device=K.device, dtype=K.dtype)
     ray_norm = rays.square().sum(1).sqrt()  # (B, HW); Tensor.norm(dim=1) is slow on CPU
