@@ -4,6 +4,10 @@ The loss is the checkpoint's own ``MonoNeRFObjective`` (its weights and calibrat
 optimiser Adam, and gradients are clipped to norm 10 as in training. Batch-norm layers keep their
 trained statistics (a clip batch is too small and too uniform to re-estimate them); planes are
 sampled stratified as in training. Steps with a non-finite loss are skipped.
+
+A plain loop rather than a ``Trainer``: the clips are in memory, there is nothing to log,
+checkpoint or validate, and the batch-norm layers must stay in eval mode while the rest trains,
+which ``Trainer.fit`` would undo at every epoch start (``model.train()``).
 """
 
 import torch
