@@ -5,9 +5,8 @@ optimiser Adam, and gradients are clipped to norm 10 as in training. Batch-norm 
 trained statistics (a clip batch is too small and too uniform to re-estimate them); planes are
 sampled stratified as in training. Steps with a non-finite loss are skipped.
 
-A plain loop rather than a ``Trainer``: the clips are in memory, there is nothing to log,
-checkpoint or validate, and the batch-norm layers must stay in eval mode while the rest trains,
-which ``Trainer.fit`` would undo at every epoch start (``model.train()``).
+A plain loop rather than a ``Trainer``: a few steps on clips already in memory, with nothing to
+log, checkpoint or validate, and the model is wanted back in place for the predictions after them.
 """
 
 import torch
