@@ -46,7 +46,7 @@ def resolve_checkpoint(cfg: DictConfig) -> str | None:
 
 def train(cfg: DictConfig, ckpt_path: str | None) -> dict:
     """Fit the model described by ``cfg`` (from ``ckpt_path`` when given, after the checks of ``main``
-    and ``run_job``: ``.hydra/`` then records this session); returns the final logged metrics."""
+    and ``run_job``: ``.hydra/`` then records this invocation); returns the final logged metrics."""
     rank_zero_only(record_config)(cfg)  # one writer (Lightning's DDP processes run this script too)
     pl.seed_everything(cfg.seed, workers=True)
     datamodule = instantiate(cfg.data, _convert_="all")

@@ -9,7 +9,7 @@
 * otherwise the local start time ``YYYY-MM-DD_HH-MM-SS``, taken once per process; but with
   ``ckpt_path=last`` (outside a multirun) the most recent such run of the task that has a
   ``last.ckpt``, so a resumed run keeps its folder (config, log, checkpoints and metrics in one
-  place; ``.hydra/`` holds the config of the latest session that trained, the checkpoint the
+  place; ``.hydra/`` holds the config of the latest invocation that trained, the checkpoint the
   trained model's).
 """
 

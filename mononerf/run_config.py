@@ -2,11 +2,11 @@
 ``overrides.yaml``, the files Hydra writes.
 
 Hydra writes them when it creates the folder, before the job function runs; in a folder that
-already holds a run (a resumed training run, a prediction's ``out``), a session that is then
+already holds a run (a resumed training run, a prediction's ``out``), an invocation that is then
 refused (another model config, an earlier prediction without ``overwrite=true``) would replace the
 record of the run that made the folder. So ``conf/hydra/default.yaml`` and ``conf/predict.yaml``
 set ``hydra.output_subdir: null`` and the entry points call ``record_config`` once their checks
-have passed. ``exit_refused`` ends a refused session with its reason, in the run's log file too;
+have passed. ``exit_refused`` ends a refused invocation with its reason, in the run's log file too;
 ``refusing`` does that for the errors that name the bad input, wherever they are raised.
 """
 
@@ -36,9 +36,9 @@ def record_config(cfg: DictConfig) -> Path:
 
 
 def exit_refused(message: str) -> NoReturn:
-    """End a refused session: ``message`` as the one line on stderr (no traceback) and, as an error
+    """End a refused invocation: ``message`` as the one line on stderr (no traceback) and, as an error
     record, in the run folder's log file (Hydra's ``<task>.log``, which would otherwise be left
-    empty, or end with the last session's lines and say nothing of this one)."""
+    empty, or end with the last invocation's lines and say nothing of this one)."""
     record = logging.LogRecord("mononerf", logging.ERROR, __file__, 0, message, None, None)
     for handler in logging.getLogger().handlers:
         if isinstance(handler, logging.FileHandler):
@@ -47,7 +47,7 @@ def exit_refused(message: str) -> NoReturn:
 
 
 def one_line(err: BaseException) -> str:
-    """``"<type>: <message>"`` of a refused session's error. A DataLoader worker's error comes back
+    """``"<type>: <message>"`` of a refused invocation's error. A DataLoader worker's error comes back
     with the worker's traceback as its message (``Caught <type> in DataLoader worker process N.
     Original Traceback ...``): of that, the last line's message is kept, the one the data layer wrote."""
     message = str(err)
@@ -61,7 +61,7 @@ def one_line(err: BaseException) -> str:
 @contextmanager
 def refusing(*errors: type[BaseException]) -> Iterator[None]:
     """Within it, one of ``errors`` (also when Hydra's ``instantiate`` wrapped it, or a DataLoader
-    worker raised it) ends the session with ``exit_refused(one_line(error))``: one line, no traceback.
+    worker raised it) ends the invocation with ``exit_refused(one_line(error))``: one line, no traceback.
     Any other exception propagates."""
     try:
         yield

@@ -76,8 +76,8 @@ def test_resuming_the_latest_timestamped_run_continues_in_its_folder(clean_env, 
     run("trainer.max_steps=4", "ckpt_path=last")
     assert [p.name for p in (tmp_path / "train").iterdir()] == [first.name]  # no second folder
     assert torch.load(first / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 4
-    assert "ckpt_path=last" in (first / ".hydra" / "overrides.yaml").read_text()  # the resumed session's config
-    assert (first / "train.log").read_text().count("run folder:") == 2  # both sessions logged there
+    assert "ckpt_path=last" in (first / ".hydra" / "overrides.yaml").read_text()  # the resumed invocation's config
+    assert (first / "train.log").read_text().count("run folder:") == 2  # both invocations logged there
 
 
 def test_only_a_single_run_resumes_the_latest_timestamped_folder(clean_env, tmp_path):

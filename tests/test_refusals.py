@@ -1,4 +1,4 @@
-"""Errors that name the bad input end a session with one line, also when a DataLoader worker or
+"""Errors that name the bad input end an invocation with one line, also when a DataLoader worker or
 Hydra's ``instantiate`` raised them."""
 
 import pytest

@@ -123,7 +123,7 @@ def test_resuming_with_another_model_config_stops_naming_the_settings(synthetic_
     )
     assert len(stderr.strip().splitlines()) == 1
     assert "model.num_planes=4 (this config: 6)" in stderr and "model.min_depth=0.2 (this config: 0.5)" in stderr
-    # the refused session leaves the run folder's record of the run that made it, and its log says why
+    # the refused invocation leaves the run folder's record of the run that made it, and its log says why
     assert {name: (first / ".hydra" / name).read_text() for name in record} == record
     last_line = (first / "train.log").read_text().strip().splitlines()[-1]
     assert last_line.endswith(stderr.strip()) and "[ERROR]" in last_line
