@@ -28,6 +28,14 @@ class DataWarning(UserWarning):
 DATA_ERRORS = (DataConfigError, DatasetFormatError, FrameReadError, FileNotFoundError)
 
 
+def read_text(path: str | Path) -> str:
+    """The text of ``path``; ``DatasetFormatError`` naming it when it is not UTF-8 text."""
+    try:
+        return Path(path).read_text()
+    except UnicodeDecodeError:
+        raise format_error(path, None, "not a UTF-8 text file") from None
+
+
 def format_error(path: str | Path, line: int | None, problem: str) -> DatasetFormatError:
     """``DatasetFormatError("<path>:<line>: <problem>")`` (line omitted when None)."""
     where = f"{path}:{line}" if line is not None else str(path)

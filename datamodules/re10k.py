@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datamodules.errors import DatasetFormatError, DataWarning, format_error
+from datamodules.errors import DatasetFormatError, DataWarning, format_error, read_text
 from datamodules.sequence import FileSequence, SplitReport, keep_valid_cameras
 
 FIELDS_PER_LINE = 19  # timestamp fx fy cx cy 0 0 + 12 numbers of the 3x4 world-to-camera matrix
@@ -50,7 +50,7 @@ def parse_camera_file(path: str | Path) -> CameraFile:
     timestamps must increase strictly. Non-finite values are kept: the sequence reader drops those
     frames (``keep_valid_cameras``).
     """
-    lines = Path(path).read_text().splitlines()
+    lines = read_text(path).splitlines()
     if not lines or not lines[0].strip():
         raise format_error(path, 1, "line 1 must hold the video URL")
     if len(lines[0].split()) == FIELDS_PER_LINE:
@@ -148,14 +148,14 @@ class Re10kLayout:
         return (self.cameras_root / split).is_dir()
 
     def sequence_names(self, split: str) -> list[str]:
-        """Sorted names of the camera files of ``split``."""
+        """Sorted names of the camera files of ``split`` (hidden files, such as macOS's ``._*``, left out)."""
         folder = self.cameras_root / split
         if not folder.is_dir():
             raise FileNotFoundError(
                 f"RealEstate10K split folder not found: {folder} (the layout: <root>/<split>/ with one camera .txt "
                 f"per sequence, frames under <root>/frames/; `python -m datamodules.synthetic --out <root>` writes it)"
             )
-        return sorted(path.stem for path in folder.glob("*.txt"))
+        return sorted(path.stem for path in folder.glob("*.txt") if not path.name.startswith("."))
 
 
 def _files_by_stem(folder: Path, extensions: tuple[str, ...]) -> dict[str, str]:
@@ -237,7 +237,7 @@ def read_pair_list(path: str | Path, target_key: str = "tgt_img_obj_5_frames") -
     line with ``sequence_id``, ``src_img_obj.frame_ts`` and ``<target_key>.frame_ts``) and
     SynSin-style text (``sequence src_ts tgt_ts ...`` per line; further columns ignored).
     """
-    text = Path(path).read_text()
+    text = read_text(path)
     pairs = []
     json_lines = text.lstrip().startswith("{")
     for lineno, line in enumerate(text.splitlines(), start=1):

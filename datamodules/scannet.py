@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from datamodules.errors import DatasetFormatError, DataWarning, FrameReadError, format_error
+from datamodules.errors import DatasetFormatError, DataWarning, FrameReadError, format_error, read_text
 from datamodules.image_io import read_rgb
-from datamodules.sequence import FileSequence, SplitReport, keep_valid_cameras, warn_dropped
+from datamodules.sequence import FOV_RANGE_DEG, FileSequence, SplitReport, implausible_intrinsics, keep_valid_cameras, warn_dropped
 
 COLOR_EXTENSIONS = (".jpg", ".jpeg", ".png")
 SIZE_PROBES = 10  # frames tried in order for the colour resolution
@@ -53,7 +53,7 @@ def _split_entries(path: str | Path) -> list[tuple[str, str | None]]:
     ``<scene>/color/<i>.jpg`` (the layout of P2Net's 533-frame ``scannet_test_depth.txt``); one
     file holds one kind of line."""
     entries = []
-    for lineno, line in enumerate(Path(path).read_text().splitlines(), start=1):
+    for lineno, line in enumerate(read_text(path).splitlines(), start=1):
         line = line.strip()
         if not line:
             continue
@@ -87,7 +87,7 @@ def read_listed_frames(path: str | Path) -> dict[str, set[str]] | None:
 def read_matrix(path: str | Path, shapes: tuple[tuple[int, int], ...] = ((4, 4),)) -> np.ndarray:
     """Whitespace-separated matrix file as float64 (non-finite values are kept)."""
     try:
-        values = np.array(Path(path).read_text().split(), dtype=np.float64)
+        values = np.array(read_text(path).split(), dtype=np.float64)
     except ValueError:
         raise format_error(path, None, "not a whitespace-separated matrix of numbers") from None
     for shape in shapes:
@@ -142,7 +142,7 @@ def _colour_size(frames: list[Path]) -> tuple[int, int]:
 def _normalised_intrinsics(scene_dir: Path, frames: list[Path]) -> np.ndarray:
     """(fx/W, fy/H, cx/W, cy/H) of the scene's colour camera, at the resolution of its first
     readable frame; raises ``DatasetFormatError`` (missing or malformed file, non-finite values,
-    non-positive focal lengths) or ``FrameReadError`` (``_colour_size``)."""
+    non-positive focal lengths, implausible at that resolution) or ``FrameReadError`` (``_colour_size``)."""
     path = scene_dir / "intrinsic" / "intrinsic_color.txt"
     if not path.is_file():
         raise format_error(path, None, "no such file")
@@ -152,7 +152,12 @@ def _normalised_intrinsics(scene_dir: Path, frames: list[Path]) -> np.ndarray:
     if not (K[0, 0] > 0 and K[1, 1] > 0):
         raise format_error(path, None, f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
     height, width = _colour_size(frames)
-    return np.array([K[0, 0] / width, K[1, 1] / height, K[0, 2] / width, K[1, 2] / height])
+    normalised = np.array([K[0, 0] / width, K[1, 1] / height, K[0, 2] / width, K[1, 2] / height])
+    if implausible_intrinsics(normalised[None])[0]:
+        raise format_error(path, None, f"fx={K[0, 0]:g} fy={K[1, 1]:g} cx={K[0, 2]:g} cy={K[1, 2]:g} px for the {width}x{height} "
+                                       f"colour frames: principal point outside them, or a field of view outside "
+                                       f"{FOV_RANGE_DEG[0]:g}..{FOV_RANGE_DEG[1]:g} deg (intrinsics of another resolution?)")
+    return normalised
 
 
 def load_scene(

@@ -16,6 +16,19 @@ from datamodules.errors import DataWarning
 from datamodules.image_io import read_depth, read_rgb
 
 RIGID_TOLERANCE = 1e-3  # max |RᵀR − I| and |bottom row − (0, 0, 0, 1)| of a usable pose
+FOV_RANGE_DEG = (1.0, 170.0)  # fields of view a pinhole camera can have; outside them, a unit mistake
+IMPLAUSIBLE = "with implausible intrinsics (principal point outside the image, or field of view outside 1..170 deg)"
+
+
+def implausible_intrinsics(intrinsics: np.ndarray) -> np.ndarray:
+    """(F,) mask of the rows of (F, 4) normalised intrinsics ``(fx/W, fy/H, cx/W, cy/H)`` that no
+    pinhole camera of the image has: the principal point outside it, or a field of view outside
+    ``FOV_RANGE_DEG`` (pixel values where normalised ones belong, or those of another resolution)."""
+    widest, narrowest = (0.5 / np.tan(np.radians(fov) / 2) for fov in (FOV_RANGE_DEG[1], FOV_RANGE_DEG[0]))
+    with np.errstate(invalid="ignore"):
+        inside = ((intrinsics[:, 2:] >= 0) & (intrinsics[:, 2:] <= 1)).all(axis=1)
+        focal = ((intrinsics[:, :2] >= widest) & (intrinsics[:, :2] <= narrowest)).all(axis=1)
+    return ~(inside & focal)
 
 
 @dataclass
@@ -128,7 +141,8 @@ def camera_problems(intrinsics: np.ndarray | None, c2w: np.ndarray) -> dict[str,
     checked) and (F, 4, 4) c2w.
 
     A pose is rigid when its rotation is orthonormal with determinant +1 and its bottom row is
-    (0, 0, 0, 1), both to ``RIGID_TOLERANCE``.
+    (0, 0, 0, 1), both to ``RIGID_TOLERANCE``; intrinsics must be plausible
+    (``implausible_intrinsics``).
     """
     finite = np.isfinite(c2w).all(axis=(1, 2))
     pose = np.where(finite[:, None, None], c2w, np.eye(4))
@@ -141,7 +155,9 @@ def camera_problems(intrinsics: np.ndarray | None, c2w: np.ndarray) -> dict[str,
     if intrinsics is not None:
         finite_intrinsics = np.isfinite(intrinsics).all(axis=1)
         problems["with non-finite intrinsics"] = ~finite_intrinsics
-        problems["with a non-positive focal length"] = finite_intrinsics & ~(intrinsics[:, :2] > 0).all(axis=1)
+        positive = finite_intrinsics & (intrinsics[:, :2] > 0).all(axis=1)
+        problems["with a non-positive focal length"] = finite_intrinsics & ~positive
+        problems[IMPLAUSIBLE] = positive & implausible_intrinsics(intrinsics)
     return problems
 
 

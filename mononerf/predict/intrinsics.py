@@ -12,10 +12,10 @@ import numpy as np
 import torch
 
 from datamodules.re10k import FIELDS_PER_LINE
+from datamodules.sequence import FOV_RANGE_DEG
 from datamodules.transforms import Box, pixel_intrinsics
 from mononerf.predict.errors import PredictError
 
-FOV_RANGE_DEG = (1.0, 170.0)  # fields of view a pinhole camera of the input can have
 
 
 def parse_intrinsics(value, source_hw: tuple[int, int]) -> np.ndarray:
