@@ -220,3 +220,16 @@ def test_pose_encoder_sees_the_earlier_frame_first_with_time_order():
         source_first = PoseEncoder(depth=18, output_scale=1.0, time_order=False).eval()
         source_first.load_state_dict(ordered.state_dict())
         torch.testing.assert_close(source_first(a, b, True), forward)  # the order is ignored
+
+
+def test_automask_keeps_pixels_won_by_any_warped_target():
+    # 4 pixels (B=1, M=2, H=1, W=4), won by warped target 0, warped target 1, identity 0, identity 1
+    reproj = torch.tensor([[0.10, 0.40, 0.30, 0.50], [0.30, 0.20, 0.40, 0.60]]).reshape(1, 2, 1, 4)
+    identity = torch.tensor([[0.20, 0.50, 0.05, 0.70], [0.25, 0.30, 0.60, 0.15]]).reshape(1, 2, 1, 4)
+    torch.manual_seed(0)
+    best, selection = min_reprojection(reproj, identity)
+    assert torch.allclose(best.flatten(), torch.tensor([0.10, 0.20, 0.05, 0.15]), atol=1e-4)
+    assert selection.flatten().tolist() == [1.0, 1.0, 0.0, 0.0]
+    single, selection = min_reprojection(reproj[:, :1], identity[:, :1])  # one target: index 1 is the warped one
+    assert torch.allclose(single.flatten(), torch.tensor([0.10, 0.40, 0.05, 0.50]), atol=1e-4)
+    assert selection.flatten().tolist() == [1.0, 1.0, 0.0, 1.0]

@@ -1,13 +1,20 @@
 """The objective gives the right signal: gradients reach every network, terms have the expected sign,
-the calibration switch removes exactly its two terms, and one clip can be overfit."""
+the calibration switch removes exactly its two terms, every configured weight reaches its term, the
+targets are rendered with the intrinsics and validity threshold of each scale, and one clip can be
+overfit."""
 
 import pytest
 import torch
+import torch.nn.functional as F
+from omegaconf import OmegaConf
 
 from mononerf.geometry.poses import relative_pose
 from mononerf.losses.calibration import reprojection
 from mononerf.lit.module import MonoNeRFModule
-from mononerf.losses.objective import LossWeights, scale_only_gradient
+from mononerf.losses.objective import LossWeights, MonoNeRFObjective, scale_only_gradient
+from mononerf.losses.photometric import dssim_map
+from mononerf.losses.smoothness import edge_aware_smoothness
+from mononerf.models.mononerf import MonoNeRF
 
 ADAM = {"_target_": "torch.optim.Adam", "_partial_": True, "lr": 1e-3}
 
@@ -174,3 +181,99 @@ def test_the_encoders_see_network_images_and_the_losses_the_images(clip_batch):
     assert not torch.allclose(seen["mono_disp"][0], own["mono_disp"][0])
     blended = [out["source"][0]["rgb"] for out in (seen, plain, own)]
     assert not torch.allclose(blended[0], blended[1], atol=1e-3)  # the source colours are the images'
+
+
+WEIGHTS = {"l1": 0.7, "ssim": 1.3, "smooth": 0.05, "smooth_mono": 0.002, "distortion": 0.4, "consist": 0.6, "reproj": 0.9}
+OVERRIDES = {**WEIGHTS, "ssim_window": 3, "scale_decay": 0.5, "automask": True, "consist_grad": "both", "consist_normalise": False}
+
+
+def fake_clip_and_outputs(scales: int = 3, size: int = 16, planes: int = 4) -> tuple[dict, dict]:
+    """A clip of 3 random frames (source 1) and random model outputs at ``scales`` scales."""
+    torch.manual_seed(0)
+    B, N, M = 2, 3, 2
+    K = torch.tensor([[12.0, 0, (size - 1) / 2], [0, 12.0, (size - 1) / 2], [0, 0, 1]]).expand(B, N, 3, 3)
+    batch = {"images": torch.rand(B, N, 3, size, size), "K": K.clone()}
+    T = torch.eye(4).repeat(B, M, 1, 1)
+    T[..., :3, 3] = 0.05 * torch.randn(B, M, 3)
+    out = {"source_index": 1, "target_index": torch.tensor([0, 2]), "T_s2t": T}
+    out["source"], out["target"], out["mono_disp"] = [], [], []
+    for scale in range(scales):
+        h = size // 2**scale
+        out["source"].append({"depth": 3 * torch.rand(B, 1, h, h) + 0.5, "weights": torch.rand(B, planes, 1, h, h).softmax(1)})
+        out["target"].append({"rgb": torch.rand(B * M, 3, h, h), "mask": (torch.rand(B * M, 1, h, h) > 0.3).float()})
+        out["mono_disp"].append(torch.rand(B, 1, h, h) + 0.2)
+    out["mono_depth"] = [1.0 / d for d in out["mono_disp"]]
+    return batch, out
+
+
+def test_objective_total_is_the_sum_of_the_terms_each_with_its_own_weight():
+    batch, out = fake_clip_and_outputs()
+    terms = MonoNeRFObjective(LossWeights(**OVERRIDES))(batch, out)
+    assert all(terms[k] > 0 for k in WEIGHTS)
+    torch.testing.assert_close(terms["total"], sum(w * terms[k] for k, w in WEIGHTS.items()))
+
+
+def test_objective_terms_use_the_configured_ssim_window_disparity_and_scale_decay():
+    """Reference: per scale s (weight 0.5^s, normalised by their sum) the masked DSSIM over a 3×3
+    window and L1 against the area-downsampled targets, and the edge-aware smoothness of the
+    rendered disparity 1/D̂ and of the monocular disparity, divided by 2^s."""
+    batch, out = fake_clip_and_outputs()
+    terms = MonoNeRFObjective(LossWeights(**OVERRIDES))(batch, out)
+    images = batch["images"]
+    targets, source = images[:, [0, 2]].flatten(0, 1), images[:, 1]
+    reference = {k: torch.zeros(()) for k in ("l1", "ssim", "smooth", "smooth_mono")}
+    scale_weights = [0.5**s for s in range(3)]
+    for s, sw in enumerate(scale_weights):
+        tgt, src = F.avg_pool2d(targets, 2**s), F.avg_pool2d(source, 2**s)
+        rgb, mask = out["target"][s]["rgb"], out["target"][s]["mask"]
+        reference["l1"] += sw * ((rgb - tgt).abs().mean(1, keepdim=True) * mask).sum() / mask.sum()
+        reference["ssim"] += sw * (dssim_map(rgb, tgt, 3) * mask).sum() / mask.sum()
+        disparity = 1.0 / out["source"][s]["depth"].clamp_min(1e-3)
+        reference["smooth"] += sw * edge_aware_smoothness(disparity, src) / 2**s
+        reference["smooth_mono"] += sw * edge_aware_smoothness(out["mono_disp"][s], src) / 2**s
+    for key, value in reference.items():
+        torch.testing.assert_close(terms[key], value / sum(scale_weights), msg=lambda m: f"{key}: {m}")
+
+
+def test_module_passes_every_loss_override_to_the_objective():
+    net = {"num_planes": 4, "num_scales": 1, "depth_encoder": {"width": 0.5}}
+    for loss in (OVERRIDES, OmegaConf.create(OVERRIDES)):
+        module = MonoNeRFModule(net=net, loss=loss, optimizer=ADAM)
+        assert module.objective.w == LossWeights(**OVERRIDES)
+        assert module.objective.w.smooth == 0.05 and module.objective.w.ssim_window == 3
+
+
+def tiny_model(**kwargs) -> MonoNeRF:
+    torch.manual_seed(0)
+    net = {"num_planes": 4, "num_scales": 3, "depth_encoder": {"width": 0.5}, "mpi_decoder": {"channels": (8, 8, 8, 8, 8)}}
+    return MonoNeRF(**{**net, **kwargs}).eval()
+
+
+def still_clip(size: int = 64) -> dict:
+    """One clip of three identical random frames."""
+    torch.manual_seed(1)
+    K = torch.tensor([[0.9 * size, 0, (size - 1) / 2], [0, 1.1 * size, (size - 1) / 2], [0, 0, 1]])
+    return {"images": torch.rand(1, 1, 3, size, size).expand(1, 3, 3, size, size), "K": K.expand(1, 3, 3, 3), "source_index": 1}
+
+
+def test_with_the_identity_pose_every_scale_renders_the_targets_as_the_source(monkeypatch):
+    """A still camera: each target, rendered with the target intrinsics scaled as the MPI, is the
+    source view at every scale."""
+    model = tiny_model()
+    monkeypatch.setattr(model.pose_encoder, "forward", lambda source, target, first: torch.eye(4).expand(len(source), 4, 4))
+    with torch.no_grad():
+        out = model(still_clip())
+    assert len(out["target"]) == 3
+    for scale, (rs, rt) in enumerate(zip(out["source"], out["target"])):
+        assert rt["rgb"].shape[-1] == 64 // 2**scale
+        torch.testing.assert_close(rt["rgb"], rs["rgb"].expand_as(rt["rgb"]), atol=1e-5, rtol=1e-5, msg=lambda m: f"scale {scale}: {m}")
+
+
+def test_forward_renders_the_targets_with_the_configured_min_valid_planes():
+    batch = still_clip()
+    with torch.no_grad():
+        default = tiny_model()(batch)
+        strict = tiny_model(min_valid_planes=5)(batch)  # more than the 4 planes: no pixel is valid
+    for scale in range(3):
+        assert default["target"][scale]["mask"].sum() > 0
+        assert strict["target"][scale]["mask"].sum() == 0
