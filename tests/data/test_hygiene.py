@@ -126,6 +126,9 @@ def test_bad_camera_lines_drop_their_frames_naming_file_and_line(re10k_factory):
     fields = lines[8].split()
     fields[10] = "nan"  # file line 9
     lines[8] = " ".join(fields)
+    fields = lines[10].split()
+    fields[1:5] = [str(float(v) * 128) for v in fields[1:5]]  # file line 11: pixel intrinsics of a 128-pixel frame
+    lines[10] = " ".join(fields)
     write_lines(root, "train", "train_0", lines)
     report = SplitReport("train")
     with pytest.warns(DataWarning) as caught:
@@ -134,11 +137,14 @@ def test_bad_camera_lines_drop_their_frames_naming_file_and_line(re10k_factory):
     assert "train_0.txt: dropping 1 frames with a non-positive focal length (line 4)" in messages
     assert "dropping 1 frames with a non-rigid pose (line 7)" in messages
     assert "dropping 1 frames with a non-finite pose (line 9)" in messages
-    assert len(sequence) == 9
+    assert ("dropping 1 frames with implausible intrinsics (principal point outside the image, or field of view "
+            "outside 1..170 deg) (line 11)") in messages
+    assert len(sequence) == 8
     assert report.skipped_frames == {
         "with a non-positive focal length": 1,
         "with a non-rigid pose": 1,
         "with a non-finite pose": 1,
+        "with implausible intrinsics (principal point outside the image, or field of view outside 1..170 deg)": 1,
     }
 
 

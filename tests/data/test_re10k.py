@@ -164,3 +164,13 @@ def test_pair_lists(tmp_path):
     )
     with pytest.raises(DatasetFormatError, match="bad.jsonl:2: "):
         read_pair_list(tmp_path / "bad.jsonl")
+
+
+def test_a_camera_file_that_is_not_text_is_a_format_error_and_hidden_files_are_no_sequences(tmp_path):
+    (tmp_path / "test").mkdir()
+    path = tmp_path / "test" / "seq.txt"
+    path.write_text("url\n" + "100" + " 0.5" * 18 + "\n", encoding="utf-16")
+    (tmp_path / "test" / "._seq.txt").write_bytes(b"\x00\x05\x16\x07Mac OS X\x0e\xb0")  # macOS metadata
+    with pytest.raises(DatasetFormatError, match=f"^{path}: not a UTF-8 text file$"):
+        parse_camera_file(path)
+    assert Re10kLayout.from_root(tmp_path).sequence_names("test") == ["seq"]

@@ -96,6 +96,9 @@ def test_poses_without_a_colour_frame_are_reported(scene_copy):
     [
         ("585 0 nan 0\n0 585 240 0\n0 0 1 0\n0 0 0 1\n", "non-finite values in the intrinsics"),
         ("-585 0 320 0\n0 585 240 0\n0 0 1 0\n0 0 0 1\n", "focal lengths must be positive"),
+        ("1161.75 0 658.0 0\n0 1169.1 486.5 0\n0 0 1 0\n0 0 0 1\n",  # ScanNet's 1296x968 K with the 640x480 frames
+         r"fx=1161.75 fy=1169.1 cx=658 cy=486.5 px for the 640x480 colour frames: principal point outside them"),
+        ("0.91 0 0.5 0\n0 1.22 0.5 0\n0 0 1 0\n0 0 0 1\n", r".* or a field of view outside 1..170 deg"),  # normalised
         (None, "no such file"),
     ],
 )
