@@ -4,14 +4,21 @@ Every check raises ``ConfigError`` with one line naming the key, the value and w
 before any data is read or any network is built.
 """
 
+import dataclasses
 import logging
+import math
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from mononerf.lit.checkpoint_io import read_checkpoint
 from mononerf.lit.module import MonoNeRFModule
+from mononerf.losses.objective import LossWeights
+from mononerf.models.depth_encoder import MNASNET_WIDTHS
+from mononerf.models.pose_encoder import RESNETS
 from mononerf.precision import warn_if_bf16_is_emulated
 
 BACKBONE_STRIDE = 32
@@ -46,12 +53,30 @@ def check_integer(value, key: str, minimum: int, maximum: int | None = None) -> 
     return number
 
 
+def check_number(value, key: str, allowed: str, ok) -> float:
+    """``value`` as a finite float for which ``ok(value)`` holds, else ``ConfigError`` naming ``key``
+    and what is ``allowed``."""
+    try:
+        number = float(value)
+        good = not isinstance(value, bool) and math.isfinite(number) and ok(number)
+    except (TypeError, ValueError):
+        good = False
+    _require(good, f"{key} must be {allowed}, got {value}")
+    return number
+
+
 def validate_model(model: DictConfig):
     """Check the ``model`` group."""
     planes = check_integer(model.num_planes, "model.num_planes", 2)
     check_integer(model.get("max_bad_steps", 20), "model.max_bad_steps", 1)
-    lo, hi = float(model.min_depth), float(model.max_depth)
+    lo = check_number(model.min_depth, "model.min_depth", "a number", lambda v: True)
+    hi = check_number(model.max_depth, "model.max_depth", "a number", lambda v: True)
     _require(0 < lo < hi, f"model.min_depth/max_depth must satisfy 0 < min_depth < max_depth, got {lo}/{hi}")
+    for key, value, allowed in (
+        ("depth_encoder.width", model.get("depth_encoder", {}).get("width", 1.0), MNASNET_WIDTHS),
+        ("pose_encoder.depth", model.get("pose_encoder", {}).get("depth", 18), RESNETS),
+    ):
+        _require(value in allowed, f"model.{key} must be one of {', '.join(map(str, sorted(allowed)))}, got {value}")
     check_integer(model.num_scales, "model.num_scales", 1, 4)
     check_integer(model.get("min_valid_planes", 2), "model.min_valid_planes", 1, planes)
     chunk = model.get("mpi_decoder", {}).get("plane_chunk")
@@ -60,12 +85,47 @@ def validate_model(model: DictConfig):
 
 
 def validate_loss(loss: DictConfig):
-    """Check the ``loss`` group: the SSIM window is odd (a centred Gaussian)."""
+    """Check the ``loss`` group: weights are numbers >= 0, ``scale_decay`` > 0, switches are
+    booleans, the SSIM window is odd (a centred Gaussian), ``consist_grad`` one of its choices."""
     window = loss.get("ssim_window", 7)
     _require(
         isinstance(window, int) and window >= 3 and window % 2 == 1,
         f"loss.ssim_window must be an odd integer >= 3, got {window}",
     )
+    for field in dataclasses.fields(LossWeights):
+        if field.name not in loss or field.name == "ssim_window":
+            continue
+        value, key = loss[field.name], f"loss.{field.name}"
+        if field.type is bool:
+            _require(isinstance(value, bool), f"{key} must be true or false, got {value}")
+        elif field.name == "scale_decay":
+            check_number(value, key, "a positive number", lambda v: v > 0)
+        elif field.type is float:
+            check_number(value, key, "a number >= 0", lambda v: v >= 0)
+    try:
+        LossWeights(**{k: v for k, v in loss.items() if k in {f.name for f in dataclasses.fields(LossWeights)}})
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+
+
+def validate_optim(optim: DictConfig, max_epochs) -> None:
+    """Build the ``optim`` group's optimizer on one dummy parameter, and step its scheduler through
+    the run's epochs (``trainer.max_epochs``, 100 when unbounded): a bad learning rate or milestone
+    list, or a γ that is no number, stops here instead of at the first step or the first milestone."""
+    param = torch.nn.Parameter(torch.zeros(1))
+    epochs = int(max_epochs) if max_epochs is not None and int(max_epochs) > 0 else 100
+    group = "optim.optimizer"
+    try:
+        optimizer = instantiate(optim.optimizer)([param])
+        if optim.get("scheduler"):
+            group = "optim.scheduler"
+            scheduler = instantiate(optim.scheduler)(optimizer)
+            for _ in range(epochs):
+                optimizer.step()
+                scheduler.step()
+    except (InstantiationException, TypeError, ValueError) as error:
+        cause = error.__cause__ or error
+        raise ConfigError(f"{group}: {type(cause).__name__}: {cause}") from None
 
 
 # Integer options of the data modules and their least values, checked where a config sets them.
@@ -85,13 +145,16 @@ def validate_loader_options(data: DictConfig | dict):
 def validate_data(data: DictConfig):
     """Check the ``data`` group (image size, ratio, root, integer options)."""
     validate_loader_options(data)
-    size = list(data.image_size)
+    size = data.image_size
     _require(
-        len(size) == 2 and valid_image_size(*map(int, size)),
+        isinstance(size, (list, tuple, ListConfig)) and len(size) == 2 and all(isinstance(v, int) for v in size)
+        and valid_image_size(*size),
         f"data.image_size must be [H, W] with {IMAGE_SIZE_RULE}, got {size}",
     )
-    ratio = float(data.get("ratio", 1.0))
-    _require(0.0 < ratio <= 1.0, f"data.ratio must be in (0, 1], got {ratio}")
+    check_number(data.get("ratio", 1.0), "data.ratio", "in (0, 1]", lambda v: 0.0 < v <= 1.0)
+    fractions = [check_number(data[key], f"data.{key}", "in [0, 1)", lambda v: 0.0 <= v < 1.0)
+                 for key in ("val_fraction", "test_fraction") if data.get(key) is not None]
+    _require(sum(fractions) < 1.0, f"data.val_fraction + data.test_fraction must be below 1, got {sum(fractions)}")
     root = Path(str(data.root))
     _require(root.is_dir(), f"data.root does not exist or is not a folder: {root}")
 
@@ -117,6 +180,8 @@ def validate(cfg: DictConfig):
     validate_data(cfg.data)
     if cfg.get("loss") is not None:
         validate_loss(cfg.loss)
+    if cfg.get("optim") is not None:
+        validate_optim(cfg.optim, (cfg.get("trainer") or {}).get("max_epochs"))
     for name, callback in (cfg.get("callbacks") or {}).items():
         for key, minimum in (("every_n_steps", 1), ("every_n_train_steps", 0)):  # 0: Lightning's "off"
             if callback is not None and callback.get(key) is not None:

@@ -25,7 +25,10 @@ def train_config(data_root: Path, *overrides: str):
         ("model.max_bad_steps=0", "model.max_bad_steps must be an integer >= 1, got 0"),
         ("data.image_size=[100,128]", "data.image_size must be [H, W] with positive multiples of 32"),
         ("data.image_size=[32,64]", "multiples of 32 (the backbone stride), at least 64, got [32, 64]"),
-        ("data.ratio=0", "data.ratio must be in (0, 1], got 0.0"),
+        ("data.ratio=0", "data.ratio must be in (0, 1], got 0"),
+        ("data.ratio=half", "data.ratio must be in (0, 1], got half"),
+        ("data.image_size=64", "data.image_size must be [H, W] with positive multiples of 32 (the backbone stride), at least 64, got 64"),
+        ("data.image_size=[64.5,64]", "got [64.5, 64]"),
         ("data.ratio=1.5", "data.ratio must be in (0, 1], got 1.5"),
         ("data.interval=0", "data.interval must be an integer >= 1, got 0"),
         ("data.clip_length=1", "data.clip_length must be an integer >= 2, got 1"),
@@ -39,6 +42,16 @@ def train_config(data_root: Path, *overrides: str):
         ("loss.ssim_window=4", "loss.ssim_window must be an odd integer >= 3, got 4"),
         ("callbacks.image_grid.every_n_steps=0", "callbacks.image_grid.every_n_steps must be an integer >= 1, got 0"),
         ("callbacks.checkpoint.every_n_train_steps=-1", "callbacks.checkpoint.every_n_train_steps must be an integer >= 0"),
+        ("model.depth_encoder.width=0.6", "model.depth_encoder.width must be one of 0.5, 0.75, 1.0, 1.3, got 0.6"),
+        ("model.pose_encoder.depth=19", "model.pose_encoder.depth must be one of 18, 34, 50, got 19"),
+        ("loss.l1=abc", "loss.l1 must be a number >= 0, got abc"),
+        ("loss.smooth=-0.1", "loss.smooth must be a number >= 0, got -0.1"),
+        ("loss.scale_decay=0", "loss.scale_decay must be a positive number, got 0"),
+        ("loss.automask=abc", "loss.automask must be true or false, got abc"),
+        ("loss.consist_grad=bogus", "loss.consist_grad must be one of ('scale', 'both'), got 'bogus'"),
+        ("optim.optimizer.lr=-1e-3", "optim.optimizer: ValueError: Invalid learning rate: -0.001"),
+        ("optim.scheduler.milestones=4", "optim.scheduler: TypeError: 'int' object is not iterable"),
+        ("optim.scheduler.gamma=abc", "optim.scheduler: TypeError: unsupported operand type(s) for ** or pow(): 'str' and 'int'"),
     ],
 )
 def test_bad_values_name_the_key(tmp_path, override, message):
@@ -89,3 +102,10 @@ def test_bf16_on_a_cpu_without_bf16_instructions_warns(tmp_path, monkeypatch, ca
     caplog.clear()
     validate(train_config(tmp_path, "trainer.accelerator=cpu"))  # float32: never
     assert not any("bf16" in r.getMessage() for r in caplog.records)
+
+
+def test_split_fractions_are_checked(tmp_path):
+    with pytest.raises(ConfigError, match=r"^data.test_fraction must be in \[0, 1\), got 1.2$"):
+        validate(train_config(tmp_path, "data=scannet", f"data.root={tmp_path}", "data.test_fraction=1.2"))
+    with pytest.raises(ConfigError, match=r"^data.val_fraction \+ data.test_fraction must be below 1, got 1.1$"):
+        validate(train_config(tmp_path, "data=scannet", f"data.root={tmp_path}", "data.test_fraction=0.6", "data.val_fraction=0.5"))
