@@ -12,7 +12,7 @@ from hydra.utils import instantiate
 from lightning.fabric.utilities.apply_func import move_data_to_device
 from omegaconf import DictConfig, OmegaConf
 
-from mononerf.config import IMAGE_SIZE_RULE, ConfigError, valid_image_size, validate_loader_options
+from mononerf.config import IMAGE_SIZE_RULE, ConfigError, check_integer, valid_image_size, validate_loader_options
 from mononerf.evaluation import io
 from mononerf.files import write_atomic
 from mononerf.lit.checkpoint_io import load_module
@@ -127,6 +127,8 @@ def evaluate(cfg: DictConfig, datamodule=None) -> dict:
     if cfg.predictions is not None and not Path(cfg.predictions).is_dir():
         raise ConfigError(f"predictions: no such folder: {cfg.predictions}")
     check_task(cfg.task)
+    if cfg.get("limit_batches") is not None:
+        check_integer(cfg.limit_batches, "limit_batches", 1)
     task_data = OmegaConf.to_container(cfg.task.get("data") or {}, resolve=True)
     validate_loader_options({**OmegaConf.to_container(cfg.data, resolve=True), **task_data})  # the task's data arguments win
     device = resolve_device(cfg.device)

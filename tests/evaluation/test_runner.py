@@ -81,6 +81,7 @@ def test_exactly_one_source_of_predictions(tmp_path):
         ("depth", "data.eval_batch_size=0", "data.eval_batch_size must be an integer >= 1, got 0"),
         ("pose", "data.num_workers=-1", "data.num_workers must be an integer >= 0, got -1"),
         ("pose", "task.data.pose_clip_length=1", "data.pose_clip_length must be an integer >= 2, got 1"),
+        ("depth", "limit_batches=0", "limit_batches must be an integer >= 1, got 0"),
     ],
 )
 def test_task_and_loader_options_are_checked_before_anything_is_loaded(tmp_path, task, override, message):
