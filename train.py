@@ -72,7 +72,7 @@ def main(cfg: DictConfig) -> float | None:
             load_task(name)
         ckpt_path = resolve_checkpoint(cfg)
         if ckpt_path is not None:  # also before a finished run's stored metrics are returned
-            check_resumable(cfg, ckpt_path)
+            check_resumable(cfg, ckpt_path, own_run=cfg.ckpt_path == "last")
         metrics = run_job(cfg, lambda job_cfg: train(job_cfg, ckpt_path))
     return metrics.get("val/loss")
 

@@ -237,14 +237,35 @@ def _flat(tree: dict, prefix: str = "") -> dict:
     return flat
 
 
-def check_resumable(cfg: DictConfig, ckpt_path: str) -> None:
+def training_complete(checkpoint: dict, trainer: DictConfig) -> bool:
+    """Whether Lightning's fit loop, resuming ``checkpoint``, would stop before a step under the
+    ``trainer`` config's ``max_steps`` / ``max_epochs`` (completed epochs; neither set: Lightning's
+    1000 epochs)."""
+    max_steps, max_epochs = trainer.get("max_steps", -1), trainer.get("max_epochs")
+    if max_epochs is None and max_steps in (None, -1):
+        max_epochs = 1000
+    epochs = checkpoint.get("loops", {}).get("fit_loop", {}).get("epoch_progress", {}).get("current", {}).get("processed", 0)
+    steps_done = max_steps not in (None, -1) and checkpoint.get("global_step", 0) >= max_steps
+    return steps_done or (max_epochs not in (None, -1) and epochs >= max_epochs)
+
+
+def check_resumable(cfg: DictConfig, ckpt_path: str, own_run: bool = False) -> None:
     """``ConfigError`` when the checkpoint to resume was trained with another model (any ``model.*``
-    setting but ``RESUMABLE_CHANGES``, calibration included; ``CheckpointError`` when it is no
-    usable checkpoint); a warning naming the loss, optimizer and scheduler settings that differ. The
-    loss settings of ``cfg`` apply from the resumed step on; the optimizer's and the scheduler's are
-    restored from the checkpoint with their states (learning rate, milestones), so changing those
-    takes another run."""
-    hparams = read_checkpoint(ckpt_path)["hyper_parameters"]
+    setting but ``RESUMABLE_CHANGES``, calibration included), or, given as a file for a new run (not
+    ``own_run``'s ``ckpt_path=last``, whose finished job returns its stored metrics or runs its
+    evaluation), has already reached the config's ``trainer.max_steps`` / ``max_epochs``, so that
+    nothing would train; ``CheckpointError`` when it is no usable checkpoint; a
+    warning naming the loss, optimizer and scheduler settings that differ. The loss settings of
+    ``cfg`` apply from the resumed step on; the optimizer's and the scheduler's are restored from the
+    checkpoint with their states (learning rate, milestones), so changing those takes another run."""
+    checkpoint = read_checkpoint(ckpt_path)
+    if not own_run and cfg.get("trainer") is not None and training_complete(checkpoint, cfg.trainer):
+        raise ConfigError(
+            f"ckpt_path={ckpt_path} is trained to step {checkpoint.get('global_step')} already, the end that "
+            f"trainer.max_steps={cfg.trainer.get('max_steps')} / max_epochs={cfg.trainer.get('max_epochs')} set: "
+            "raise them to train on, or evaluate it with eval.py ckpt_path=..."
+        )
+    hparams = checkpoint["hyper_parameters"]
     wanted = module_kwargs(cfg)
     trained = _flat({**hparams["net"], "calibration": hparams.get("calibration", True)})
     now = _flat({**wanted["net"], "calibration": wanted["calibration"]})

@@ -128,6 +128,12 @@ def test_resuming_with_another_model_config_stops_naming_the_settings(synthetic_
     last_line = (first / "train.log").read_text().strip().splitlines()[-1]
     assert last_line.endswith(stderr.strip()) and "[ERROR]" in last_line
     assert "num_planes: 4" in record["config.yaml"] and "ckpt_path" not in record["overrides.yaml"]
+    # a trained-out checkpoint given to a new run would train nothing: refused, naming why
+    stderr = _stderr_of_failing_train(tmp_path, synthetic_root, "run_name=second", f"ckpt_path={ckpt}")
+    assert stderr.strip().splitlines() == [
+        f"ConfigError: ckpt_path={ckpt} is trained to step 2 already, the end that trainer.max_steps=2 / max_epochs=1 "
+        "set: raise them to train on, or evaluate it with eval.py ckpt_path=..."
+    ]
     # speed knobs and initialisation-only settings may change on resume
     run_train(*tiny(tmp_path, synthetic_root, "run_name=third", f"ckpt_path={ckpt}", "trainer.max_steps=3",
                     "model.mpi_decoder.plane_chunk=2", "model.mpi_decoder.sigma_bias=1.0", "eval_tasks=[]"))
