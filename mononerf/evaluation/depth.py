@@ -7,6 +7,7 @@ resolution (bilinear on disparity) before the metrics. Baseline: a constant dept
 scaling turns into each image's GT median.
 """
 
+import logging
 from typing import Literal, Optional
 
 import torch
@@ -16,6 +17,9 @@ from mononerf.evaluation import io
 from mononerf.config import ConfigError
 from mononerf.evaluation.base import Evaluation, check_choice, check_depth_range
 from mononerf.metrics.depth import METRIC_NAMES, NYU_EIGEN_CROP, DepthMetrics, resize_to
+
+log = logging.getLogger(__name__)
+LOW_GT_IN_RANGE = 0.5  # below this share of GT pixels in range, the units are likely wrong
 
 
 def gt_depths(batch: dict) -> list[torch.Tensor]:
@@ -94,13 +98,19 @@ class DepthEvaluation(Evaluation):
             self.n_samples += 1
 
     def finish(self) -> tuple[dict, dict]:
-        """``ConfigError`` when no image had a GT pixel in range: no metric is defined then."""
+        """``ConfigError`` when no image had a GT pixel in range: no metric is defined then; a
+        warning when fewer than ``LOW_GT_IN_RANGE`` of the GT pixels are in range (``gt_in_range``)."""
         metrics, baseline = self.metrics.compute(), self.baseline.compute()
+        where = f"({self.metrics.min_depth}, {self.metrics.max_depth}) m (task.min_depth, task.max_depth)"
         if self.n_samples and not metrics["n_images"]:
             raise ConfigError(
-                f"none of the {self.n_samples} test images has GT depth in ({self.metrics.min_depth}, {self.metrics.max_depth}) m "
-                f"(task.min_depth, task.max_depth{', after the crop' if self.metrics.crop else ''}): "
-                "check the GT's depth value per metre (data.depth_units)"
+                f"none of the {self.n_samples} test images has GT depth in {where}"
+                f"{' after the crop' if self.metrics.crop else ''}: check the GT's depth value per metre (data.depth_units)"
+            )
+        if metrics["gt_in_range"] < LOW_GT_IN_RANGE:
+            log.warning(
+                "only %.0f%% of the GT depth pixels lie in %s, the others are not scored: check the GT's depth "
+                "value per metre (data.depth_units)", 100 * float(metrics["gt_in_range"]), where,
             )
         return metrics, {name: baseline[name] for name in METRIC_NAMES}
 

@@ -11,6 +11,7 @@ Protocol, per image (all arithmetic in float64):
 Predictions are brought to the GT resolution with :func:`resize_to` before any of this.
 """
 
+import math
 from typing import Optional
 
 import torch
@@ -108,7 +109,8 @@ class DepthMetrics(Metric):
     ``update(pred (B, 1, H, W), gt (B, 1, H, W))`` with ``pred`` already at GT resolution.
     ``compute()`` returns the mean of each of :data:`METRIC_NAMES` and the extras ``n_images``,
     ``n_skipped`` (images without valid GT), ``ratio_median`` and ``ratio_rel_std``
-    (std / median of the per-image median-scaling ratios; 1 and 0 without median scaling).
+    (std / median of the per-image median-scaling ratios; 1 and 0 without median scaling), and
+    ``gt_in_range``, the share of the GT pixels (> 0) inside ``(min_depth, max_depth)``.
     """
 
     full_state_update = False
@@ -133,8 +135,12 @@ class DepthMetrics(Metric):
         self.add_state("count", default=zero.clone(), dist_reduce_fx="sum")
         self.add_state("skipped", default=zero.clone(), dist_reduce_fx="sum")
         self.add_state("ratios", default=[], dist_reduce_fx="cat")
+        self.add_state("gt_pixels", default=zero.clone(), dist_reduce_fx="sum")  # GT > 0 (inside the crop)
+        self.add_state("in_range_pixels", default=zero.clone(), dist_reduce_fx="sum")  # ... and in range
 
     def update(self, pred: torch.Tensor, gt: torch.Tensor) -> None:
+        self.gt_pixels += valid_mask(gt, 0.0, math.inf, self.crop).sum()
+        self.in_range_pixels += valid_mask(gt, self.min_depth, self.max_depth, self.crop).sum()
         for p, g in zip(pred, gt):
             errors = depth_errors(p, g, self.min_depth, self.max_depth, self.median_scaling, self.crop)
             if errors is None:
@@ -155,4 +161,5 @@ class DepthMetrics(Metric):
             out["ratio_median"] = out["ratio_rel_std"] = torch.full_like(self.count, float("nan"))
         out["n_images"] = self.count.long()
         out["n_skipped"] = self.skipped.long()
+        out["gt_in_range"] = self.in_range_pixels / self.gt_pixels.clamp_min(1)
         return out

@@ -79,3 +79,21 @@ def test_without_median_scaling_the_prediction_is_scored_as_it_is():
         metrics, _ = evaluation.finish()
         assert metrics["abs_rel"].item() == pytest.approx(abs_rel)
         assert metrics["ratio_median"].item() == (2.0 if scaling else 1.0)
+
+
+def test_gt_mostly_out_of_range_is_reported_and_warned_about(caplog):
+    """GT in the wrong units (here: most pixels beyond max_depth) would silently score the rest."""
+    batch = make_batch(["seqA"], 1)  # GT (24, 30), its first two rows 0 (invalid)
+    batch["depth"][..., 2:, :] = 40.0
+    batch["depth"][..., 2:, :6] = 4.0  # 6 of 30 columns in range
+    evaluation = DepthEvaluation(StubModel())
+    evaluation.update(batch)
+    with caplog.at_level("WARNING", logger="mononerf.evaluation.depth"):
+        metrics, _ = evaluation.finish()
+    assert metrics["gt_in_range"].item() == pytest.approx(0.2)
+    assert "only 20% of the GT depth pixels lie in (0.1, 10.0) m (task.min_depth, task.max_depth)" in caplog.text
+    caplog.clear()
+    evaluation = DepthEvaluation(StubModel())
+    evaluation.update(make_batch(["seqA"], 1))
+    with caplog.at_level("WARNING", logger="mononerf.evaluation.depth"):
+        assert evaluation.finish()[0]["gt_in_range"].item() > 0.8 and "GT depth pixels" not in caplog.text
