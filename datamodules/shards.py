@@ -202,6 +202,9 @@ class ShardDataModule(L.LightningDataModule):
         except (json.JSONDecodeError, UnicodeDecodeError):
             problem = "not readable JSON (a conversion cut off while writing it?); run it again"
             raise format_error(meta_path, None, problem) from None
+        if "format" not in self.meta:
+            problem = "names no shard format: a dataset's folder, not shards? `python -m datamodules.convert` writes them"
+            raise format_error(meta_path, None, problem)
         if self.meta.get("format") != FORMAT:
             raise format_error(meta_path, None, f"format {self.meta.get('format')!r}, this reader reads {FORMAT!r}")
         if not self.meta.get("complete"):

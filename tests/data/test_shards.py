@@ -106,6 +106,8 @@ def test_not_a_shard_folder_is_a_clear_error(tmp_path, synthetic_root):
     (tmp_path / "meta.json").write_text('{"format": "mononerf-clips-1", "comp')  # cut off while written
     with pytest.raises(ValueError, match="meta.json: not readable JSON"):
         ShardDataModule(str(tmp_path))
+    with pytest.raises(ValueError, match="meta.json: names no shard format: a dataset's folder, not shards?"):
+        ShardDataModule(str(synthetic_root))  # the synthetic generator's meta.json
 
 
 def test_train_py_trains_from_shards(shards, tmp_path):
