@@ -212,9 +212,27 @@ class ShardDataModule(L.LightningDataModule):
         self.save_hyperparameters()
         self.root = Path(root)
 
+    def _check_chunks(self, role: str) -> None:
+        """``DatasetFormatError`` naming a chunk of ``role`` that its ``index.json`` lists but that is
+        missing or of another size (a copy or a conversion cut off): LitData itself only times out
+        waiting for it or fails decoding it, naming neither."""
+        index = self.root / role / "index.json"
+        try:
+            chunks = json.loads(index.read_text())["chunks"]
+        except (OSError, ValueError, KeyError, TypeError):
+            raise format_error(index, None, "missing or not a LitData index; convert again") from None
+        for chunk in chunks:
+            path = self.root / role / chunk["filename"]
+            size = path.stat().st_size if path.is_file() else None
+            if size != chunk["chunk_bytes"]:
+                found = "missing" if size is None else f"{size} bytes"
+                raise format_error(path, None, f"{found}, index.json lists {chunk['chunk_bytes']} bytes "
+                                               "(a copy or a conversion cut off?); copy or convert it again")
+
     def _loader(self, role: str, batch_size: int, shuffle: bool) -> StreamingDataLoader:
         hp = self.hparams
         train = role == "train"
+        self._check_chunks(role)
         dataset = ShardClips(
             self.root / role, hp.image_size, hp.resize, shuffle=shuffle, seed=hp.seed,
             mirror=train and hp.mirror, colour_jitter=train and hp.colour_jitter,

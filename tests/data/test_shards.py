@@ -165,3 +165,18 @@ def test_jpeg_frames_decode_from_shards(shared_data, tmp_path):
     got = {key(s): s for s in ShardClips(tmp_path / "shards" / "train", SIZE)}
     for sample in expected:
         assert torch.equal(got[key(sample)]["images"], sample["images"])
+
+
+def test_a_cut_off_or_missing_chunk_is_named(shards, tmp_path):
+    import shutil
+
+    copy = tmp_path / "shards"
+    shutil.copytree(shards, copy)
+    chunk = sorted((copy / "train").glob("*.bin"))[0]
+    size = chunk.stat().st_size
+    chunk.write_bytes(chunk.read_bytes()[: size // 2])
+    with pytest.raises(ValueError, match=f"^{chunk}: {size // 2} bytes, index.json lists {size} bytes"):
+        ShardDataModule(str(copy)).train_dataloader()
+    chunk.unlink()
+    with pytest.raises(ValueError, match=f"^{chunk}: missing, index.json lists {size} bytes"):
+        ShardDataModule(str(copy)).train_dataloader()
