@@ -34,6 +34,7 @@ from mononerf.predict.intrinsics import FOV_RANGE_DEG, choose_intrinsics, workin
 from mononerf.predict.viewer import export_viewer
 
 MIN_POSE_FRAMES = 3
+MAX_ENLARGEMENT = 4.0  # inputs enlarged more than this to the working size are flagged
 DEPTH_SOURCES = ("rendered", "monocular")
 OUTPUTS = (
     "depth", "depth_preview", "depth_sheet.png", "trajectory.txt", "trajectory.png", "novel_views", "viewer", "summary.json"
@@ -160,6 +161,12 @@ def predict(cfg: DictConfig, on_accepted: Callable[[], object] | None = None) ->
     count, images = len(frames.images), frames.images
     source_h, source_w = frames.source_hw
     say(f"input: {cfg.input} ({frames.kind}, {source_h}x{source_w}), {count} frame(s) kept")
+    enlarged = max(height / source_h, width / source_w)
+    input_warning = None
+    if enlarged > MAX_ENLARGEMENT:
+        input_warning = (f"the {source_h}x{source_w} input is enlarged {enlarged:.0f}x to the working {height}x{width}: "
+                         "depth and views are those of a blurred image")
+        say(f"[bold yellow]small input:[/] {input_warning}")
     frame = check_frames(cfg, count, frames.kind)
     norm, intrinsics_origin = choose_intrinsics(cfg.intrinsics, cfg.camera_file, cfg.fov_deg, frames.source_hw)
     say(f"intrinsics: {intrinsics_origin}")
@@ -178,6 +185,8 @@ def predict(cfg: DictConfig, on_accepted: Callable[[], object] | None = None) ->
         "frame_name": frames.names[frame],
         "files": {},
     }
+    if input_warning is not None:
+        summary["input_warning"] = input_warning
     files = summary["files"]
 
     gap = min(cfg.clip_gap, (count - 1) // 2)

@@ -80,6 +80,15 @@ def test_single_image_gives_depth_and_novel_views_only(tmp_path, tiny_checkpoint
         run(tmp_path / "again", tiny_checkpoint, image, "finetune_steps=1")
 
 
+def test_a_much_smaller_input_than_the_working_size_is_flagged(tmp_path, tiny_checkpoint, scene_frames):
+    small, full = tmp_path / "small.png", tmp_path / "full.png"
+    iio.imwrite(small, np.ascontiguousarray(scene_frames[0][::8, ::8]))  # 8x8 for the checkpoint's 64x64
+    iio.imwrite(full, scene_frames[0])
+    summary = run(tmp_path / "small", tiny_checkpoint, small, "fov_deg=60")
+    assert summary["input_warning"] == "the 8x8 input is enlarged 8x to the working 64x64: depth and views are those of a blurred image"
+    assert "input_warning" not in run(tmp_path / "full", tiny_checkpoint, full, "fov_deg=60")
+
+
 def test_size_gives_another_working_resolution(tmp_path, tiny_checkpoint, scene_frames):
     image = tmp_path / "frame.png"
     iio.imwrite(image, scene_frames[0])
