@@ -20,7 +20,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from datamodules.errors import format_error
+from datamodules.errors import DataConfigError, format_error
 from datamodules.image_io import read_rgb
 from datamodules.sequence import FileSequence, Sequence
 
@@ -125,14 +125,16 @@ def load_mat(
 
 
 def load_png_folder(root: str | Path, depth_units: float = 1000.0, fps: float = 30.0) -> FileSequence:
-    """Image + depth PNG pairs of ``root`` (``rgb/rgb_<id>.*``, ``depth/sync_depth_<id>.png``)."""
+    """Image + depth PNG pairs of ``root`` (``rgb/rgb_<id>.*``, ``depth/sync_depth_<id>.png``), with
+    the ``cam_in`` of an optional ``test_annotations.json``; a ``depth_scale`` it gives must equal
+    ``depth_units`` (``DataConfigError`` naming both otherwise)."""
     root = Path(root)
     images = sorted(
         path for path in (root / "rgb").glob("rgb_*") if path.suffix.lower() in (".jpg", ".jpeg", ".png")
     )
     if not images:
         raise FileNotFoundError(f"no rgb/rgb_<id>.jpg images under {root}")
-    annotations = {}
+    annotations, scales = {}, set()
     listing = root / "test_annotations.json"
     if listing.is_file():
         try:
@@ -140,8 +142,14 @@ def load_png_folder(root: str | Path, depth_units: float = 1000.0, fps: float = 
             annotations = {Path(entry["rgb"]).name: [float(v) for v in entry["cam_in"]] for entry in entries}
             if any(len(cam) != 4 for cam in annotations.values()):
                 raise ValueError("a cam_in without 4 numbers")
+            scales = {float(entry["depth_scale"]) for entry in entries if "depth_scale" in entry}
         except (ValueError, KeyError, TypeError) as err:
             raise format_error(listing, None, f"expected {{'files': [{{'rgb': ..., 'cam_in': [fx, fy, cx, cy]}}, ...]}} ({type(err).__name__}: {err})") from None
+    if scales - {float(depth_units)}:
+        raise DataConfigError(
+            f"{listing} gives depth_scale {', '.join(f'{s:g}' for s in sorted(scales))} per metre for its depth PNGs, "
+            f"data.depth_units is {depth_units:g}: set data.depth_units to the file's"
+        )
     height, width = read_rgb(images[0]).shape[:2]
     default = _normalised(NYU_PIXEL_INTRINSICS, *NYU_SIZE)
     intrinsics = np.stack(

@@ -93,3 +93,14 @@ def test_png_folder_with_a_bad_annotation_names_the_file(shared_data, tmp_path, 
     (tmp_path / "test_annotations.json").write_text('{"files": [' + entry + "]}")
     with pytest.raises(DatasetFormatError, match=r"test_annotations.json: expected \{'files'"):
         load_png_folder(tmp_path)
+
+
+def test_a_depth_scale_in_the_annotations_must_match_depth_units(shared_data, tmp_path):
+    from datamodules.errors import DataConfigError
+
+    root = shared_data / "nyu_samples" / "metric3d_nyu_demo"  # its annotations give depth_scale 1000
+    assert load_png_folder(root, depth_units=1000.0).depth_units == 1000.0
+    with pytest.raises(DataConfigError) as error:
+        load_png_folder(root, depth_units=5000.0)
+    assert str(error.value) == (f"{root / 'test_annotations.json'} gives depth_scale 1000 per metre for its depth PNGs, "
+                                "data.depth_units is 5000: set data.depth_units to the file's")
