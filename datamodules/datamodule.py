@@ -37,7 +37,7 @@ from datamodules.clips import Clip, depth_frames, listed_pairs, nvs_pairs, pose_
 from datamodules.dataset import ClipDataset, collate_samples
 from datamodules.errors import DataConfigError, DataWarning
 from datamodules.loaders import EpochShuffleSampler, ResumableLoader
-from datamodules.sequence import Sequence, SplitReport
+from datamodules.sequence import Sequence, SplitReport, first_labels
 from datamodules.splits import split_by_fraction, subset
 from datamodules.transforms import DEPTH_SIZES, RESIZE_MODES
 
@@ -144,6 +144,7 @@ class VideoDataModule(L.LightningDataModule):
         self.datasets: dict[str, ClipDataset] = {}
         self.reports: dict[str, SplitReport] = {}
         self._folders: dict[str, tuple[list[Sequence], SplitReport]] = {}
+        self._split_contents: dict[str, scannet.SplitFile] = {}
 
     # ----------------------------------------------------------------- indexing
     def _re10k_folder(self, folder: str) -> tuple[list[Sequence], SplitReport]:
@@ -173,10 +174,10 @@ class VideoDataModule(L.LightningDataModule):
     def _scannet_sequences(self, role: str) -> tuple[list[Sequence], SplitReport]:
         hp = self.hparams
         if role in self.split_files:
-            names = scannet.read_split_file(self.split_files[role])
+            names = self._split_file(role).scenes
             report = SplitReport(str(self.split_files[role]))
         else:
-            listed = {name for path in self.split_files.values() for name in scannet.read_split_file(path)}
+            listed = {name for listing in self.split_files for name in self._split_file(listing).scenes}
             others = [name for name in scannet.find_scenes(self.root) if name not in listed]
             fractions = {r: hp[f"{r}_fraction"] for r in ("val", "test") if r not in self.split_files}
             names = split_by_fraction(others, fractions, hp.seed)[role]
@@ -201,11 +202,17 @@ class VideoDataModule(L.LightningDataModule):
         sequence = nyu.load_mat(self.root, self.split_files.get("test"), split, hp.fps)
         return [sequence], SplitReport(split)
 
+    def _split_file(self, role: str) -> scannet.SplitFile:
+        """``role``'s ScanNet split file, read once."""
+        if role not in self._split_contents:
+            self._split_contents[role] = scannet.read_split_file(self.split_files[role])
+        return self._split_contents[role]
+
     def _listed_frames(self, role: str) -> dict[str, set[str]] | None:
         """scene → frame ids of ``role``'s ScanNet split file when it lists frames, else None."""
         if self.kind != "scannet" or role not in self.split_files:
             return None
-        return scannet.read_listed_frames(self.split_files[role])
+        return self._split_file(role).frames
 
     def _clips(self, sequences: list[Sequence], role: str, report: SplitReport) -> list[Clip]:
         hp, task, listed = self.hparams, self.tasks[role], self._listed_frames(role)
@@ -250,10 +257,9 @@ class VideoDataModule(L.LightningDataModule):
         absent = sorted(f"{scene}/{frame}" for scene, frames in listed.items() for frame in frames if (scene, frame) not in found)
         if absent:
             total = sum(map(len, listed.values()))
-            shown = ", ".join(absent[:5]) + (" ..." if len(absent) > 5 else "")
             warnings.warn(
                 f"{len(absent)} of the {total} frames listed in {path} are not frames of their scene "
-                f"(no colour frame, or no valid pose); skipping them ({shown})",
+                f"(no colour frame, or no valid pose); skipping them ({first_labels(absent)})",
                 DataWarning,
                 stacklevel=3,
             )
@@ -269,9 +275,8 @@ class VideoDataModule(L.LightningDataModule):
             for i in np.flatnonzero(mask & ~np.asarray(s.has_depth))
         ]
         if missing:
-            shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
             warnings.warn(
-                f"depth task: {len(missing)} frames of the {report.split} have no GT depth file and are not scored ({shown})",
+                f"depth task: {len(missing)} frames of the {report.split} have no GT depth file and are not scored ({first_labels(missing)})",
                 DataWarning,
                 stacklevel=3,
             )
@@ -328,7 +333,7 @@ class VideoDataModule(L.LightningDataModule):
             return ""
         if role in self.split_files:
             path = self.split_files[role]
-            return "" if scannet.read_split_file(path) else f": its split file {path} lists no scene"
+            return "" if self._split_file(role).scenes else f": its split file {path} lists no scene"
         return f": the seeded split left no scene for it; list the scenes in a file and pass data.split_files.{role}=<file>"
 
     # ---------------------------------------------------------------- lightning

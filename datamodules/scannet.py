@@ -23,6 +23,7 @@ exports), so it is cropped and resized like the colour frame. Timestamps are ``i
 
 import re
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -48,10 +49,18 @@ def find_scenes(root: str | Path) -> list[str]:
 FRAME_LINE = re.compile(r"(?P<scene>[^/]+)/color/(?P<index>\d+)\.(?:jpg|jpeg|png)", re.IGNORECASE)
 
 
-def _split_entries(path: str | Path) -> list[tuple[str, str | None]]:
-    """(scene, frame id or None) per non-blank line of a split file: a scene name, or one frame
-    ``<scene>/color/<i>.jpg`` (the layout of P2Net's 533-frame ``scannet_test_depth.txt``); one
-    file holds one kind of line."""
+@dataclass(frozen=True)
+class SplitFile:
+    """A split file: its ``scenes`` in order of first mention and, for a file of frame lines,
+    ``frames`` (scene → listed frame ids; ``None`` for a list of scenes)."""
+
+    scenes: list[str]
+    frames: dict[str, set[str]] | None
+
+
+def read_split_file(path: str | Path) -> SplitFile:
+    """One scene name per non-blank line, or one frame ``<scene>/color/<i>.jpg`` per line (the
+    layout of P2Net's 533-frame ``scannet_test_depth.txt``); one file holds one kind of line."""
     entries = []
     for lineno, line in enumerate(read_text(path).splitlines(), start=1):
         line = line.strip()
@@ -65,23 +74,13 @@ def _split_entries(path: str | Path) -> list[tuple[str, str | None]]:
             raise format_error(path, lineno, f"expected a scene name or <scene>/color/<index>.jpg, got {line!r}")
         if (entries[-1][1] is None) != (entries[0][1] is None):
             raise format_error(path, lineno, "scene names and frame lines mixed in one split file")
-    return entries
-
-
-def read_split_file(path: str | Path) -> list[str]:
-    """The scene names of a split file, in order of first mention (see ``_split_entries``)."""
-    return list(dict.fromkeys(scene for scene, _ in _split_entries(path)))
-
-
-def read_listed_frames(path: str | Path) -> dict[str, set[str]] | None:
-    """scene → ids of the frames a frame-level split file lists; ``None`` for a list of scenes."""
-    entries = _split_entries(path)
+    scenes = list(dict.fromkeys(scene for scene, _ in entries))
     if not entries or entries[0][1] is None:
-        return None
+        return SplitFile(scenes, None)
     frames: dict[str, set[str]] = {}
     for scene, frame in entries:
         frames.setdefault(scene, set()).add(frame)
-    return frames
+    return SplitFile(scenes, frames)
 
 
 def read_matrix(path: str | Path, shapes: tuple[tuple[int, int], ...] = ((4, 4),)) -> np.ndarray:

@@ -161,10 +161,14 @@ def camera_problems(intrinsics: np.ndarray | None, c2w: np.ndarray) -> dict[str,
     return problems
 
 
+def first_labels(labels: list[str], count: int = 5) -> str:
+    """The first ``count`` labels, comma-separated, and ", ..." when there are more."""
+    return ", ".join(labels[:count]) + (", ..." if len(labels) > count else "")
+
+
 def warn_dropped(where: str, reason: str, labels: list[str], report: SplitReport) -> None:
     """One ``DataWarning`` "<where>: dropping N frames <reason> (<first labels>)", counted in ``report``."""
-    shown = ", ".join(labels[:5]) + (", ..." if len(labels) > 5 else "")
-    warnings.warn(f"{where}: dropping {len(labels)} frames {reason} ({shown})", DataWarning, stacklevel=3)
+    warnings.warn(f"{where}: dropping {len(labels)} frames {reason} ({first_labels(labels)})", DataWarning, stacklevel=3)
     report.skipped_frames[reason] += len(labels)
 
 

@@ -92,7 +92,8 @@ def validate_loss(loss: DictConfig):
         isinstance(window, int) and window >= 3 and window % 2 == 1,
         f"loss.ssim_window must be an odd integer >= 3, got {window}",
     )
-    for field in dataclasses.fields(LossWeights):
+    fields = dataclasses.fields(LossWeights)
+    for field in fields:
         if field.name not in loss or field.name == "ssim_window":
             continue
         value, key = loss[field.name], f"loss.{field.name}"
@@ -103,7 +104,7 @@ def validate_loss(loss: DictConfig):
         elif field.type is float:
             check_number(value, key, "a number >= 0", lambda v: v >= 0)
     try:
-        LossWeights(**{k: v for k, v in loss.items() if k in {f.name for f in dataclasses.fields(LossWeights)}})
+        LossWeights(**{field.name: loss[field.name] for field in fields if field.name in loss})
     except ValueError as error:
         raise ConfigError(str(error)) from None
 
